@@ -1,0 +1,1 @@
+"""Controllers that keep state across ticks."""

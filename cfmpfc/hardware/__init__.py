@@ -1,0 +1,1 @@
+"""Hardware interface: message types, transports, process entry points."""

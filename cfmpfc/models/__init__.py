@@ -1,0 +1,1 @@
+"""Models: ALIP math, robot descriptions, symbolic dynamics."""

@@ -1,0 +1,1 @@
+"""Elevation mapping, S3 segmentation and convex decomposition."""

@@ -1,0 +1,1 @@
+"""Simulators: reduced-order ALIP and MuJoCo Cassie."""

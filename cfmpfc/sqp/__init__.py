@@ -1,0 +1,1 @@
+"""Numerical engines that know nothing about robots: QP adapters, MIQP, ADMM, SQP, codegen."""

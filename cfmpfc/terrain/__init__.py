@@ -1,0 +1,1 @@
+"""Convex footholds, foothold sets and terrain builders."""

@@ -1,0 +1,1 @@
+"""Problem builders: turn models, terrain and settings into solver data."""

@@ -1,0 +1,1 @@
+"""Visualisation: meshcat scenes and matplotlib plots."""
