@@ -1,0 +1,5 @@
+import sys
+
+from cfmpfc.cli import main
+
+sys.exit(main())

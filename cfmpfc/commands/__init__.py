@@ -1,0 +1,53 @@
+"""Subcommands of `cfmpfc`.
+
+A command group (`bench`, `codegen`, `viz`, `profile`) maps sub-command names to the
+modules that implement them. Each such module exposes
+
+    add_arguments(parser: argparse.ArgumentParser) -> None
+    main(args: argparse.Namespace) -> int
+
+and is imported only when its group is registered, so a missing optional dependency
+disables only the commands that need it, with the reason in their help line.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import pathlib
+import sys
+
+
+def register_group(sub, name: str, help_text: str, members: dict[str, str]) -> None:
+    group = sub.add_parser(name, help=help_text)
+    inner = group.add_subparsers(dest=f"{name}_command", metavar="WHAT")
+    group.set_defaults(func=lambda _a, g=group: (g.print_help(), 2)[1])
+    for sub_name, module_name in members.items():
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name == module_name:
+                continue  # not built yet
+            p = inner.add_parser(sub_name, help=f"(unavailable: {exc})")
+            p.set_defaults(func=lambda _a, e=exc: _unavailable(e))
+            continue
+        doc = (module.__doc__ or sub_name).strip().splitlines()[0]
+        p = inner.add_parser(sub_name, help=doc, description=module.__doc__,
+                             formatter_class=argparse.RawDescriptionHelpFormatter)
+        module.add_arguments(p)
+        p.set_defaults(func=module.main)
+
+
+def _unavailable(exc: Exception) -> int:
+    print(f"cfmpfc: this command needs a package that is not installed: {exc}", file=sys.stderr)
+    return 2
+
+
+def write_json(path: str | None, payload: dict) -> None:
+    """Write a benchmark's raw numbers for scripts (`--json PATH`)."""
+    if not path:
+        return
+    target = pathlib.Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    target.write_text(json.dumps(payload, indent=2, sort_keys=False) + "\n")
+    print(f"wrote {target}")

@@ -1,0 +1,11 @@
+"""`cfmpfc codegen WHAT --out DIR`: write self-contained C code for users."""
+from cfmpfc.commands import register_group
+
+MEMBERS = {
+    "dynamics": "cfmpfc.bench.codegen_dynamics",
+    "cfmpfc": "cfmpfc.bench.codegen_cfmpfc",
+}
+
+
+def register(sub) -> None:
+    register_group(sub, "codegen", __doc__.split(":", 1)[1].strip(), MEMBERS)

@@ -1,0 +1,11 @@
+"""`cfmpfc profile WHAT`: per-subtask timing breakdowns of SQP iterations (thesis table 8.2)."""
+from cfmpfc.commands import register_group
+
+MEMBERS = {
+    "sqp": "cfmpfc.bench.profile_sqp",
+    "cfmpfc": "cfmpfc.bench.profile_cfmpfc",
+}
+
+
+def register(sub) -> None:
+    register_group(sub, "profile", __doc__.split(":", 1)[1].strip(), MEMBERS)
