@@ -1,0 +1,292 @@
+"""Cassie robot description: Pinocchio model plus the data a URDF cannot carry.
+
+One object answers every "what is Cassie?" question the controllers and transcriptions
+ask: configuration sizes, joint/motor names and order, the actuation selection matrix
+``B``, limits, the four foot contact points, the achilles-rod loop closures ``phi(q)``
+(thesis eq. 4.3, one distance residual per side) with their Jacobian, and the nominal
+standing configuration (fixed-point IK in the spirit of eq. 8.24).
+
+The files come from ``urdf/cassie/`` (written by ``cassie_convert``). Default: the
+fixed-spring model of chapter 8 (nq 19, nv 18, free-flyer + 12 revolute joints, table D.2
+order); ``springs=True`` gives the 16-joint simulation model with knee and heel springs.
+Quaternions are Pinocchio's ``[x, y, z, w]``; velocities of the free-flyer are in the
+pelvis (local) frame, Pinocchio's convention.
+"""
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+
+import numpy as np
+import pinocchio as pin
+import yaml
+
+from cfmpfc.models.cassie_convert import PACKAGE, REPO_OUT_DIR, cassie_description_dir
+
+SIDES = ("left", "right")
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+@dataclasses.dataclass(frozen=True)
+class CassieSettings:
+    """How to load Cassie and where it stands. Defaults: thesis table D.1 (l, H)."""
+
+    springs: bool = False            # True: knee/heel springs as joints (simulation model)
+    armature: bool = True            # add reflected rotor inertia to the motor joints
+    stance_width: float = 0.2        # l [m], lateral distance between the foot centres
+    pelvis_height: float = 0.95      # H [m], pelvis origin height over flat ground
+    description_dir: str | None = None  # directory holding the URDFs and cassie.yaml
+
+    def __post_init__(self):
+        if not (np.isfinite(self.stance_width) and 0.0 < self.stance_width < 0.6):
+            raise ValueError(f"stance_width: expected a value in (0, 0.6) m, got "
+                             f"{self.stance_width!r}")
+        if not (np.isfinite(self.pelvis_height) and 0.5 < self.pelvis_height < 1.1):
+            raise ValueError(f"pelvis_height: expected a value in (0.5, 1.1) m, got "
+                             f"{self.pelvis_height!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class StaticEquilibrium:
+    """Least-norm motor torques and constraint forces holding q still (eq. 8.24a-b)."""
+
+    u: np.ndarray            # (10,) motor torques, motor order
+    lambda_h: np.ndarray     # (2,) loop-closure forces, along the rod (positive pulls)
+    lambda_c: np.ndarray     # (12,) contact forces, world frame, contact_names order
+    residual: float          # norm of C(q, 0) - B u - J^T lambda
+
+
+def _load_yaml(path: pathlib.Path) -> dict:
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ValueError(f"cannot read Cassie description {path}: {exc}") from exc
+    for key in ("motors", "joints", "loop_closures", "contacts"):
+        if not isinstance(data, dict) or key not in data:
+            raise ValueError(f"Cassie description {path}: missing key '{key}'")
+    return data
+
+
+class Cassie:
+    """Pinocchio model + data of Cassie with contacts, loop closures and limits."""
+
+    def __init__(self, settings: CassieSettings | None = None):
+        self.settings = settings or CassieSettings()
+        root = pathlib.Path(self.settings.description_dir or REPO_OUT_DIR)
+        urdf = root / ("cassie_springs.urdf" if self.settings.springs
+                       else "cassie_fixed_springs.urdf")
+        self.urdf_path = urdf
+        self.description = _load_yaml(root / "cassie.yaml")
+        if not urdf.is_file():
+            raise ValueError(f"Cassie description file missing: {urdf}")
+        try:
+            self.model = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
+        except (RuntimeError, ValueError) as exc:
+            raise ValueError(f"cannot parse Cassie URDF {urdf}: {exc}") from exc
+        m = self.model
+        self.joint_names = tuple(m.names[2:])           # without universe and root_joint
+        self.motor_names = tuple(self.description["motors"])
+        self.nq, self.nv, self.nu = m.nq, m.nv, len(self.motor_names)
+        self.B = np.zeros((self.nv, self.nu))
+        for k, name in enumerate(self.motor_names):
+            self.B[self.v_index(name), k] = 1.0
+        joints = self.description["joints"]
+        if self.settings.armature:
+            for name in self.joint_names:
+                m.armature[self.v_index(name)] = float(joints[name].get("armature", 0.0))
+        self.q_lower = m.lowerPositionLimit[7:].copy()
+        self.q_upper = m.upperPositionLimit[7:].copy()
+        self.v_limit = m.velocityLimit[6:].copy()
+        self.u_limit = np.array([joints[n]["effort"] for n in self.motor_names], float)
+        self.gear = np.array([joints[n]["gear"] for n in self.motor_names], float)
+        self._add_frames()
+        self.data = m.createData()
+        self.total_mass = float(pin.computeTotalMass(m))
+
+    # --- construction helpers -----------------------------------------------------------
+    def _add_frame(self, name: str, link: str, point) -> int:
+        m = self.model
+        if not m.existFrame(link):
+            raise ValueError(f"Cassie description: unknown frame '{link}' for '{name}'")
+        parent = m.frames[m.getFrameId(link)]
+        place = parent.placement * pin.SE3(np.eye(3), np.asarray(point, float))
+        return m.addFrame(pin.Frame(name, parent.parentJoint, m.getFrameId(link), place,
+                                    pin.FrameType.OP_FRAME))
+
+    def _add_frames(self):
+        contacts = self.description["contacts"]["points"]
+        self.contact_names = tuple(f"{s}_{p}" for s in SIDES for p in ("toe", "heel"))
+        self.contact_points = tuple((contacts[n]["frame"], np.array(contacts[n]["point"],
+                                                                     float))
+                                    for n in self.contact_names)
+        self.contact_frame_ids = tuple(self._add_frame(n, f, p) for n, (f, p)
+                                       in zip(self.contact_names, self.contact_points))
+        loops = [lc for lc in self.description["loop_closures"] if lc["enforced"]]
+        self.loop_names = tuple(lc["name"] for lc in loops)
+        self.loop_lengths = np.array([lc["length"] for lc in loops], float)
+        self.loop_points = tuple(((lc["frame_a"], np.array(lc["point_a"], float)),
+                                  (lc["frame_b"], np.array(lc["point_b"], float)))
+                                 for lc in loops)
+        self.loop_frame_ids = tuple(
+            (self._add_frame(f"{lc['name']}_a", lc["frame_a"], lc["point_a"]),
+             self._add_frame(f"{lc['name']}_b", lc["frame_b"], lc["point_b"]))
+            for lc in loops)
+
+    # --- indexing and validation ---------------------------------------------------------
+    def q_index(self, joint: str) -> int:
+        return self.model.joints[self._joint_id(joint)].idx_q
+
+    def v_index(self, joint: str) -> int:
+        return self.model.joints[self._joint_id(joint)].idx_v
+
+    def _joint_id(self, joint: str) -> int:
+        if not self.model.existJointName(joint):
+            raise ValueError(f"unknown Cassie joint '{joint}'")
+        return self.model.getJointId(joint)
+
+    def check_q(self, q) -> np.ndarray:
+        q = np.asarray(q, float)
+        if q.shape != (self.nq,):
+            raise ValueError(f"q: expected shape ({self.nq},), got {q.shape}")
+        if not np.all(np.isfinite(q)):
+            raise ValueError("q: contains NaN or inf")
+        return q
+
+    def check_v(self, v) -> np.ndarray:
+        v = np.asarray(v, float)
+        if v.shape != (self.nv,):
+            raise ValueError(f"v: expected shape ({self.nv},), got {v.shape}")
+        if not np.all(np.isfinite(v)):
+            raise ValueError("v: contains NaN or inf")
+        return v
+
+    def neutral(self) -> np.ndarray:
+        return pin.neutral(self.model)
+
+    # --- kinematics ---------------------------------------------------------------------
+    def _kinematics(self, q, jacobians: bool = False):
+        q = self.check_q(q)
+        if jacobians:
+            pin.computeJointJacobians(self.model, self.data, q)
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return q
+
+    def _pos(self, fid: int) -> np.ndarray:
+        return self.data.oMf[fid].translation.copy()
+
+    def _jac(self, fid: int) -> np.ndarray:
+        return pin.getFrameJacobian(self.model, self.data, fid, LWA)[:3]
+
+    def contact_positions(self, q) -> np.ndarray:
+        """(4, 3) world positions of the toe/heel points, order ``contact_names``."""
+        self._kinematics(q)
+        return np.array([self._pos(f) for f in self.contact_frame_ids])
+
+    def contact_jacobian(self, q) -> np.ndarray:
+        """(12, nv) stacked translational Jacobians of the contact points (world axes)."""
+        self._kinematics(q, jacobians=True)
+        return np.vstack([self._jac(f) for f in self.contact_frame_ids])
+
+    def phi(self, q) -> np.ndarray:
+        """Loop-closure residuals |p_a - p_b| - L per achilles rod (zero when closed)."""
+        self._kinematics(q)
+        return np.array([np.linalg.norm(self._pos(a) - self._pos(b))
+                         for a, b in self.loop_frame_ids]) - self.loop_lengths
+
+    def phi_jacobian(self, q) -> np.ndarray:
+        """(n_loops, nv) d phi / d v: rod direction times the relative point Jacobian."""
+        self._kinematics(q, jacobians=True)
+        rows = []
+        for a, b in self.loop_frame_ids:
+            d = self._pos(a) - self._pos(b)
+            rows.append(d @ (self._jac(a) - self._jac(b)) / np.linalg.norm(d))
+        return np.array(rows)
+
+    # --- statics and the nominal pose ----------------------------------------------------
+    def static_equilibrium(self, q) -> StaticEquilibrium:
+        """Least-norm (u, lambda) with C(q, 0) = B u + J_h^T lambda_h + J_c^T lambda_c."""
+        q = self.check_q(q)
+        g = pin.computeGeneralizedGravity(self.model, self.data, q)
+        Jh, Jc = self.phi_jacobian(q), self.contact_jacobian(q)
+        A = np.hstack([self.B, Jh.T, Jc.T])
+        z = np.linalg.lstsq(A, g, rcond=None)[0]
+        nu, nh = self.nu, len(self.loop_names)
+        return StaticEquilibrium(z[:nu], z[nu:nu + nh], z[nu + nh:],
+                                 float(np.linalg.norm(A @ z - g)))
+
+    def nominal_configuration(self, stance_width: float | None = None,
+                              pelvis_height: float | None = None, tol: float = 1e-12,
+                              max_iter: int = 100) -> np.ndarray:
+        """Standing q: pelvis at [0, 0, H], identity orientation, hip yaws zero, both feet
+        flat (toe and heel on z = 0) with foot centres at [0, +-l/2, 0], rods closed.
+
+        Damped Gauss-Newton on the 10 residuals over hip roll, hip pitch, knee, ankle and
+        toe of both legs (springs, if any, stay at zero deflection).
+        """
+        s = dataclasses.replace(self.settings,
+                                stance_width=self.settings.stance_width
+                                if stance_width is None else stance_width,
+                                pelvis_height=self.settings.pelvis_height
+                                if pelvis_height is None else pelvis_height)
+        q = self.neutral()
+        q[2] = s.pelvis_height
+        free = [f"{side}_{j}" for side in SIDES
+                for j in ("hip_roll", "hip_pitch", "knee", "ankle", "toe")]
+        iq = [self.q_index(n) for n in free]
+        iv = [self.v_index(n) for n in free]
+        q[[self.q_index(f"{side}_knee") for side in SIDES]] = -1.2   # bent-knee start
+        q[[self.q_index(f"{side}_ankle") for side in SIDES]] = 1.4
+        q[[self.q_index(f"{side}_toe") for side in SIDES]] = -1.5
+        q[[self.q_index(f"{side}_hip_pitch") for side in SIDES]] = 0.5
+        target = np.array([[0.0, s.stance_width / 2, 0.0], [0.0, -s.stance_width / 2, 0.0]])
+        mu = 1e-6
+        for _ in range(max_iter):
+            r, J = self._stance_residual(q, target)
+            if np.linalg.norm(r) < tol:
+                break
+            Jf = J[:, iv]
+            dx = -np.linalg.solve(Jf.T @ Jf + mu * np.eye(len(iv)), Jf.T @ r)
+            q_new = q.copy()
+            q_new[iq] += dx
+            if np.linalg.norm(self._stance_residual(q_new, target)[0]) < np.linalg.norm(r):
+                q, mu = q_new, max(mu / 10, 1e-12)
+            else:
+                mu *= 10
+        r, _ = self._stance_residual(q, target)
+        if np.linalg.norm(r) > 1e-9:
+            raise ValueError(f"nominal_configuration: IK did not converge (residual "
+                             f"{np.linalg.norm(r):.2e}) for stance_width={s.stance_width}, "
+                             f"pelvis_height={s.pelvis_height}")
+        return q
+
+    def _stance_residual(self, q, target):
+        p = self.contact_positions(q)
+        Jc = self.contact_jacobian(q)
+        res, jac = [], []
+        for k in range(2):                   # feet: rows (toe, heel) = (2k, 2k+1)
+            res += [(p[2 * k] + p[2 * k + 1]) / 2 - target[k], [p[2 * k, 2] - p[2 * k + 1, 2]]]
+            Jt, Jh = Jc[6 * k:6 * k + 3], Jc[6 * k + 3:6 * k + 6]
+            jac += [(Jt + Jh) / 2, (Jt[2] - Jh[2])[None]]
+        res.append(self.phi(q))
+        jac.append(self.phi_jacobian(q))
+        return np.concatenate(res), np.vstack(jac)
+
+    def package_dirs(self) -> list[str]:
+        """Directories that resolve ``package://cassie_description/...`` mesh paths."""
+        return [str(cassie_description_dir().parent)]
+
+    def geometry_models(self):
+        """(visual, collision) pin.GeometryModel with meshes from example-robot-data."""
+        dirs = self.package_dirs()
+        vis = pin.buildGeomFromUrdf(self.model, str(self.urdf_path), pin.VISUAL, dirs)
+        col = pin.buildGeomFromUrdf(self.model, str(self.urdf_path), pin.COLLISION, dirs)
+        return vis, col
+
+
+def load_cassie(springs: bool = False, **settings) -> Cassie:
+    """Cassie with the fixed-spring (default) or spring model; ``settings`` as in
+    :class:`CassieSettings`."""
+    return Cassie(CassieSettings(springs=springs, **settings))
+
+
+__all__ = ["Cassie", "CassieSettings", "StaticEquilibrium", "load_cassie", "PACKAGE"]
