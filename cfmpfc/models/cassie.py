@@ -53,7 +53,8 @@ class StaticEquilibrium:
     u: np.ndarray            # (10,) motor torques, motor order
     lambda_h: np.ndarray     # (2,) loop-closure forces, along the rod (positive pulls)
     lambda_c: np.ndarray     # (12,) contact forces, world frame, contact_names order
-    residual: float          # norm of C(q, 0) - B u - J^T lambda
+    tau_spring: np.ndarray   # spring joint torques (springs model only; else empty)
+    residual: float          # norm of C(q, 0) - B u - J^T lambda - S tau_spring
 
 
 def _load_yaml(path: pathlib.Path) -> dict:
@@ -99,6 +100,9 @@ class Cassie:
         self.v_limit = m.velocityLimit[6:].copy()
         self.u_limit = np.array([joints[n]["effort"] for n in self.motor_names], float)
         self.gear = np.array([joints[n]["gear"] for n in self.motor_names], float)
+        self.spring_names = tuple(n for n in self.joint_names if joints[n]["kind"] == "spring")
+        self.spring_stiffness = np.array([joints[n]["stiffness"] for n in self.spring_names],
+                                         float)
         self._add_frames()
         self.data = m.createData()
         self.total_mass = float(pin.computeTotalMass(m))
@@ -204,15 +208,23 @@ class Cassie:
 
     # --- statics and the nominal pose ----------------------------------------------------
     def static_equilibrium(self, q) -> StaticEquilibrium:
-        """Least-norm (u, lambda) with C(q, 0) = B u + J_h^T lambda_h + J_c^T lambda_c."""
+        """Least-norm (u, lambda) with C(q, 0) = B u + J_h^T lambda_h + J_c^T lambda_c.
+
+        In the springs model the spring joints carry a torque ``tau_spring`` too (what the
+        spring must supply, -k * deflection); without it the least-norm solution would
+        fight gravity with huge internal forces.
+        """
         q = self.check_q(q)
         g = pin.computeGeneralizedGravity(self.model, self.data, q)
         Jh, Jc = self.phi_jacobian(q), self.contact_jacobian(q)
-        A = np.hstack([self.B, Jh.T, Jc.T])
+        S = np.zeros((self.nv, len(self.spring_names)))
+        for k, name in enumerate(self.spring_names):
+            S[self.v_index(name), k] = 1.0
+        A = np.hstack([self.B, Jh.T, Jc.T, S])
         z = np.linalg.lstsq(A, g, rcond=None)[0]
-        nu, nh = self.nu, len(self.loop_names)
-        return StaticEquilibrium(z[:nu], z[nu:nu + nh], z[nu + nh:],
-                                 float(np.linalg.norm(A @ z - g)))
+        nu, nh, nc = self.nu, len(self.loop_names), Jc.shape[0]
+        return StaticEquilibrium(z[:nu], z[nu:nu + nh], z[nu + nh:nu + nh + nc],
+                                 z[nu + nh + nc:], float(np.linalg.norm(A @ z - g)))
 
     def nominal_configuration(self, stance_width: float | None = None,
                               pelvis_height: float | None = None, tol: float = 1e-12,
@@ -221,14 +233,27 @@ class Cassie:
         flat (toe and heel on z = 0) with foot centres at [0, +-l/2, 0], rods closed.
 
         Damped Gauss-Newton on the 10 residuals over hip roll, hip pitch, knee, ankle and
-        toe of both legs (springs, if any, stay at zero deflection).
+        toe of both legs. In the springs model this is repeated as a fixed point with the
+        springs deflected by their static load (-tau_spring / k), so the pose is also in
+        equilibrium for the spring joints.
         """
         s = dataclasses.replace(self.settings,
                                 stance_width=self.settings.stance_width
                                 if stance_width is None else stance_width,
                                 pelvis_height=self.settings.pelvis_height
                                 if pelvis_height is None else pelvis_height)
-        q = self.neutral()
+        q = self._stance_ik(s, self.neutral(), tol, max_iter)
+        for _ in range(20 if self.spring_names else 0):
+            idx = [self.q_index(n) for n in self.spring_names]
+            deflection = -self.static_equilibrium(q).tau_spring / self.spring_stiffness
+            if np.max(np.abs(deflection - q[idx])) < 1e-10:
+                break
+            q[idx] = deflection
+            q = self._stance_ik(s, q, tol, max_iter)
+        return q
+
+    def _stance_ik(self, s: CassieSettings, q, tol, max_iter):
+        q = q.copy()
         q[2] = s.pelvis_height
         free = [f"{side}_{j}" for side in SIDES
                 for j in ("hip_roll", "hip_pitch", "knee", "ankle", "toe")]

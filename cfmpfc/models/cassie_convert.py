@@ -244,8 +244,8 @@ def contact_points(sdf: dict) -> tuple[dict, float]:
         normal *= 1.0 if normal @ c > 0 else -1.0           # away from the foot origin
         ends = (c + half * axis + r * normal, c - half * axis + r * normal)
         heel, toe = sorted(ends, key=np.linalg.norm)
-        out[f"{s}_toe"] = {"frame": f"{s}_foot", "point": toe}
-        out[f"{s}_heel"] = {"frame": f"{s}_foot", "point": heel}
+        out[f"{s}_toe"] = {"frame": f"{s}_foot", "point": toe, "normal": normal}
+        out[f"{s}_heel"] = {"frame": f"{s}_foot", "point": heel, "normal": normal}
     return out, r
 
 
@@ -415,10 +415,12 @@ def build_yaml(sdf: dict, table: dict, dropped: list[dict], digest: str) -> str:
               f"    frame_a: {lc['frame_a']}", f"    point_a: {_yaml_vec(lc['point_a'])}",
               f"    frame_b: {lc['frame_b']}", f"    point_b: {_yaml_vec(lc['point_b'])}",
               f"    length: {fmt(lc['length'])}"]
-    L += ["contacts:  # sole points of the foot blade", f"  sole_radius: {fmt(radius)}",
-          "  points:"]
+    L += ["contacts:  # sole points of the foot blade (a cylinder of radius sole_radius);",
+          "  # normal: outward unit normal of the sole at the point, in the same frame",
+          f"  sole_radius: {fmt(radius)}", "  points:"]
     for name, c in contacts.items():
-        L += [f"    {name}:", f"      frame: {c['frame']}", f"      point: {_yaml_vec(c['point'])}"]
+        L += [f"    {name}:", f"      frame: {c['frame']}", f"      point: {_yaml_vec(c['point'])}",
+              f"      normal: {_yaml_vec(c['normal'])}"]
     return "\n".join(L) + "\n"
 
 

@@ -234,18 +234,23 @@ loop_closures:  # |p_a - p_b| = length; enforced ones are phi(q)
     frame_b: right_foot
     point_b: [0.055, 0, -0.008]
     length: 0.3501242218
-contacts:  # sole points of the foot blade
+contacts:  # sole points of the foot blade (a cylinder of radius sole_radius);
+  # normal: outward unit normal of the sole at the point, in the same frame
   sole_radius: 0.0168
   points:
     left_toe:
       frame: left_foot
       point: [-0.04836633927, 0.1155379694, -7.166940397e-05]
+      normal: [0.6403852365, 0.7680534583, 0]
     left_heel:
       frame: left_foot
       point: [0.08988328322, 0.0002686268152, 7.166940397e-05]
+      normal: [0.6403852365, 0.7680534583, 0]
     right_toe:
       frame: right_foot
       point: [-0.04836633927, 0.1155379694, -7.166940397e-05]
+      normal: [0.6403852365, 0.7680534583, 0]
     right_heel:
       frame: right_foot
       point: [0.08988328322, 0.0002686268152, 7.166940397e-05]
+      normal: [0.6403852365, 0.7680534583, 0]
