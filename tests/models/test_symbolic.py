@@ -67,8 +67,10 @@ def case(request):
 def states(model, n=3, seed=0):
     rng = np.random.default_rng(seed)
     pin.seed(seed)
+    lo = np.where(np.abs(model.lowerPositionLimit) < 1e6, model.lowerPositionLimit, -1.0)
+    hi = np.where(np.abs(model.upperPositionLimit) < 1e6, model.upperPositionLimit, 1.0)
     for _ in range(n):
-        yield (pin.randomConfiguration(model), rng.normal(size=model.nv),
+        yield (pin.randomConfiguration(model, lo, hi), rng.normal(size=model.nv),
                rng.normal(size=model.nv))
 
 
