@@ -303,8 +303,8 @@ class Cassie:
     def geometry_models(self):
         """(visual, collision) pin.GeometryModel with meshes from example-robot-data."""
         dirs = self.package_dirs()
-        vis = pin.buildGeomFromUrdf(self.model, str(self.urdf_path), pin.VISUAL, dirs)
-        col = pin.buildGeomFromUrdf(self.model, str(self.urdf_path), pin.COLLISION, dirs)
+        vis = pin.buildGeomFromUrdf(self.model, str(self.urdf_path), pin.VISUAL, package_dirs=dirs)
+        col = pin.buildGeomFromUrdf(self.model, str(self.urdf_path), pin.COLLISION, package_dirs=dirs)
         return vis, col
 
 
