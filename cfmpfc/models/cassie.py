@@ -21,7 +21,7 @@ import numpy as np
 import pinocchio as pin
 import yaml
 
-from cfmpfc.models.cassie_convert import PACKAGE, REPO_OUT_DIR, cassie_description_dir
+from cfmpfc.models.cassie_convert import REPO_OUT_DIR, cassie_description_dir
 
 SIDES = ("left", "right")
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -242,7 +242,10 @@ class Cassie:
                                 if stance_width is None else stance_width,
                                 pelvis_height=self.settings.pelvis_height
                                 if pelvis_height is None else pelvis_height)
-        q = self._stance_ik(s, self.neutral(), tol, max_iter)
+        q = self.neutral()
+        for joint, angle in (("hip_pitch", 0.5), ("knee", -1.2), ("ankle", 1.4), ("toe", -1.5)):
+            q[[self.q_index(f"{side}_{joint}") for side in SIDES]] = angle  # bent-knee start
+        q = self._stance_ik(s, q, tol, max_iter)
         for _ in range(20 if self.spring_names else 0):
             idx = [self.q_index(n) for n in self.spring_names]
             deflection = -self.static_equilibrium(q).tau_spring / self.spring_stiffness
@@ -253,16 +256,13 @@ class Cassie:
         return q
 
     def _stance_ik(self, s: CassieSettings, q, tol, max_iter):
+        """Gauss-Newton (Levenberg damping) from ``q`` with the base and yaws held."""
         q = q.copy()
         q[2] = s.pelvis_height
         free = [f"{side}_{j}" for side in SIDES
                 for j in ("hip_roll", "hip_pitch", "knee", "ankle", "toe")]
         iq = [self.q_index(n) for n in free]
         iv = [self.v_index(n) for n in free]
-        q[[self.q_index(f"{side}_knee") for side in SIDES]] = -1.2   # bent-knee start
-        q[[self.q_index(f"{side}_ankle") for side in SIDES]] = 1.4
-        q[[self.q_index(f"{side}_toe") for side in SIDES]] = -1.5
-        q[[self.q_index(f"{side}_hip_pitch") for side in SIDES]] = 0.5
         target = np.array([[0.0, s.stance_width / 2, 0.0], [0.0, -s.stance_width / 2, 0.0]])
         mu = 1e-6
         for _ in range(max_iter):
@@ -302,10 +302,9 @@ class Cassie:
 
     def geometry_models(self):
         """(visual, collision) pin.GeometryModel with meshes from example-robot-data."""
-        dirs = self.package_dirs()
-        vis = pin.buildGeomFromUrdf(self.model, str(self.urdf_path), pin.VISUAL, package_dirs=dirs)
-        col = pin.buildGeomFromUrdf(self.model, str(self.urdf_path), pin.COLLISION, package_dirs=dirs)
-        return vis, col
+        return tuple(pin.buildGeomFromUrdf(self.model, str(self.urdf_path), kind,
+                                           package_dirs=self.package_dirs())
+                     for kind in (pin.VISUAL, pin.COLLISION))
 
 
 def load_cassie(springs: bool = False, **settings) -> Cassie:
@@ -314,4 +313,4 @@ def load_cassie(springs: bool = False, **settings) -> Cassie:
     return Cassie(CassieSettings(springs=springs, **settings))
 
 
-__all__ = ["Cassie", "CassieSettings", "StaticEquilibrium", "load_cassie", "PACKAGE"]
+__all__ = ["Cassie", "CassieSettings", "StaticEquilibrium", "load_cassie"]
