@@ -179,7 +179,7 @@ def test_user_package_builds_and_matches(tmp_path):
     """)
     paths = write_package(f, tmp_path, name="pkg", example=example)
     assert {p.name for p in paths} == {"pkg.c", "pkg.h", "example.c", "Makefile"}
-    subprocess.run(["make", "-s", "CFLAGS=-O0 -fPIC"], cwd=tmp_path, check=True)
+    subprocess.run(["make", "-s", "CFLAGS=-O0"], cwd=tmp_path, check=True)
     assert (tmp_path / "libpkg.so").is_file()
     printed = subprocess.run(["./example"], cwd=tmp_path, capture_output=True, text=True,
                              check=True).stdout.split()
