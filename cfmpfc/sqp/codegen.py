@@ -293,6 +293,9 @@ def build(functions: ca.Function | Iterable[ca.Function],
     try:
         loaded = {n: ca.external(n, str(library)) for n in order}
     except RuntimeError as exc:
+        if hit:  # a damaged cache entry: drop it and build afresh
+            shutil.rmtree(target, ignore_errors=True)
+            return build(funcs, settings, name)
         return fallback(f"loading {library} failed ({exc})", key)
     load_s = time.perf_counter() - t0
     record = BuildRecord(name, True, hit, key, str(library), c_bytes, generate_s, compile_s, load_s)

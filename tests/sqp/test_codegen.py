@@ -186,3 +186,25 @@ def test_user_package_builds_and_matches(tmp_path):
     acc, energy = f([0.1, -0.2, 0.3], [1, 2, 3], [0.5, 0.5, 0.5])
     expected = np.concatenate([acc.full().ravel(), energy.full().ravel()])
     assert np.allclose([float(x) for x in printed], expected, rtol=1e-15, atol=1e-15)
+
+
+@needs_cc
+def test_damaged_cache_entry_is_rebuilt(tmp_path):
+    """A cache entry that cannot be loaded is rebuilt (fresh processes: dlopen caches paths)."""
+    script = textwrap.dedent(f"""
+        import sys; sys.path.insert(0, {os.path.dirname(__file__)!r})
+        from test_codegen import pendulum_chain
+        from cfmpfc.sqp.codegen import CodegenSettings, build
+        r = build(pendulum_chain(name="damaged"), CodegenSettings(cache_dir={str(tmp_path)!r})).record
+        print(r.compiled, r.cache_hit, r.library)
+    """)
+
+    def run():
+        return subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                              check=True).stdout.split()
+
+    compiled, hit, library = run()
+    assert (compiled, hit) == ("True", "False")
+    __import__("pathlib").Path(library).write_bytes(b"not a library")
+    assert run()[:2] == ["True", "False"]
+    assert run()[:2] == ["True", "True"]
