@@ -1,0 +1,177 @@
+"""From a safe mask to convex planar footholds (thesis 6.2).
+
+Steps: connected components and their outlines (OpenCV contours through the centres of
+the boundary cells, so every polygon stays on safe cells); holes are opened into the
+outer boundary by a one-cell, 4-connected slit from the hole to the nearest outer
+vertex, which only removes safe cells and leaves simple polygons; polygons under
+``min_area`` are dropped; approximate convex decomposition with the concavity limit;
+whittling to convex inner approximations; a check by rasterising each result against
+the mask (shrinking it if more than ``1 - min_safe_fraction`` of its cells are unsafe);
+and a least-squares plane through the vertices lifted onto the height layer.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from cfmpfc.perception import grid
+from cfmpfc.perception.polygons import (acd, ccw, clip, edge_normals, reduce_vertices,
+                                        signed_area, whittle)
+from cfmpfc.terrain import ConvexFoothold, FootholdSet
+
+
+@dataclass(frozen=True)
+class DecompositionSettings:
+    """Convex decomposition parameters (table B.4 and section 6.2)."""
+
+    concavity: float = 0.25        # m, ACD concavity limit d
+    min_area: float = 0.05         # m^2
+    simplify_px: float = 0.7       # Douglas-Peucker tolerance on the outlines, cells
+    max_vertices: int = 10         # per foothold (fewer MPFC constraints)
+    min_safe_fraction: float = 0.99
+    max_footholds: int = 40
+
+    def __post_init__(self):
+        checks = {"concavity": np.isfinite(self.concavity) and self.concavity > 0,
+                  "min_area": np.isfinite(self.min_area) and self.min_area >= 0,
+                  "simplify_px": np.isfinite(self.simplify_px) and 0 <= self.simplify_px <= 5,
+                  "max_vertices": isinstance(self.max_vertices, int) and self.max_vertices >= 3,
+                  "min_safe_fraction": 0 <= self.min_safe_fraction <= 1,
+                  "max_footholds": isinstance(self.max_footholds, int) and self.max_footholds >= 1}
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f"{name}: invalid value {getattr(self, name)!r}")
+
+
+def open_holes(mask: np.ndarray) -> np.ndarray:
+    """A copy of the uint8 mask with every hole slit open to its component's outline."""
+    contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    if hierarchy is None:
+        return mask
+    out = mask.copy()
+    hier = hierarchy[0]
+    for k, h in enumerate(hier):
+        parent = h[3]
+        if parent < 0:
+            continue
+        hole = contours[k][:, 0, :].astype(np.float64)
+        outer = contours[parent][:, 0, :].astype(np.float64)
+        d2 = ((hole[:, None, :] - outer[None, :, :]) ** 2).sum(axis=2)
+        a, b = np.unravel_index(int(np.argmin(d2)), d2.shape)
+        pa = tuple(int(v) for v in hole[a])
+        pb = tuple(int(v) for v in outer[b])
+        cv2.line(out, pa, pb, 0, 1, lineType=4)
+    return out
+
+
+def outlines(mask: np.ndarray, origin, resolution: float, simplify_px: float,
+             min_area: float) -> list[np.ndarray]:
+    """Simple CCW polygons (world xy) of the safe regions, holes opened."""
+    m = open_holes(mask)
+    contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    polys = []
+    min_px = min_area / resolution ** 2
+    for c in contours:
+        if len(c) < 3 or cv2.contourArea(c) < min_px:
+            continue
+        if simplify_px > 0:
+            c = cv2.approxPolyDP(c, simplify_px, True)
+            if len(c) < 3:
+                continue
+        pts = c[:, 0, :].astype(np.float64)  # (col j, row i)
+        xy = np.column_stack([(origin[0] + pts[:, 1]) * resolution,
+                              (origin[1] + pts[:, 0]) * resolution])
+        if abs(signed_area(xy)) >= min_area:
+            polys.append(ccw(xy))
+    return polys
+
+
+def covered_cells(poly: np.ndarray, origin, shape, resolution: float):
+    """Index arrays of the cells whose centres lie in a convex polygon."""
+    ij = poly / resolution - np.asarray(origin, float)
+    lo = np.maximum(np.floor(ij.min(axis=0)).astype(int), 0)
+    hi = np.minimum(np.ceil(ij.max(axis=0)).astype(int) + 1, np.asarray(shape))
+    if np.any(hi <= lo):
+        return np.zeros(0, int), np.zeros(0, int)
+    I, J = np.meshgrid(np.arange(lo[0], hi[0]), np.arange(lo[1], hi[1]), indexing="ij")
+    I, J = I.ravel(), J.ravel()
+    N, c = edge_normals(poly)
+    pts = np.column_stack([(origin[0] + I) * resolution, (origin[1] + J) * resolution])
+    inside = np.all(pts @ N.T <= c + 1e-9, axis=1)
+    return I[inside], J[inside]
+
+
+def _shrink(poly: np.ndarray, by: float) -> np.ndarray:
+    N, c = edge_normals(poly)
+    P = poly
+    for n, ck in zip(N, c):
+        P = clip(P, n, ck - by)
+        if len(P) < 3:
+            break
+    return P
+
+
+def convex_pieces(mask: np.ndarray, origin, resolution: float,
+                  settings: DecompositionSettings | None = None) -> list[np.ndarray]:
+    """Convex inner approximations (world xy, CCW) of the safe regions of ``mask``."""
+    s = settings or DecompositionSettings()
+    mask = np.ascontiguousarray(mask, dtype=np.uint8)
+    pieces = []
+    for poly in outlines(mask, origin, resolution, s.simplify_px, s.min_area):
+        for part in acd(poly, s.concavity):
+            if abs(signed_area(part)) < s.min_area:
+                continue
+            P = whittle(part)
+            if len(P) < 3:
+                continue
+            P = reduce_vertices(P, s.max_vertices)
+            for _ in range(4):  # check the inner approximation on the grid
+                I, J = covered_cells(P, origin, mask.shape, resolution)
+                if len(I) and np.count_nonzero(mask[I, J]) >= s.min_safe_fraction * len(I):
+                    break
+                P = _shrink(P, 0.5 * resolution)
+                if len(P) < 3:
+                    break
+            else:
+                continue
+            if len(P) >= 3 and abs(signed_area(P)) >= s.min_area:
+                pieces.append(P)
+    pieces.sort(key=lambda p: -abs(signed_area(p)))
+    return pieces[: s.max_footholds]
+
+
+def fit_footholds(pieces: list[np.ndarray], height: np.ndarray, origin,
+                  resolution: float) -> FootholdSet:
+    """Lift vertices onto the height layer and fit a plane through them (section 6.2).
+
+    The plane is the least-squares ``z = g . (x, y) + z0`` through the lifted vertices;
+    the halfspaces are the polygon's vertical edge planes.
+    """
+    out = []
+    for P in pieces:
+        z = grid.bilinear(height, origin, resolution, P)
+        good = np.isfinite(z)
+        if np.count_nonzero(good) < 3:
+            continue
+        M = np.column_stack([P[good], np.ones(np.count_nonzero(good))])
+        sol, *_ = np.linalg.lstsq(M, z[good], rcond=None)
+        normal = np.array([-sol[0], -sol[1], 1.0])
+        N, c = edge_normals(P)
+        A = np.column_stack([N, np.zeros(len(N))])
+        try:
+            out.append(ConvexFoothold.from_hform(normal, sol[2], A, c))
+        except ValueError:
+            continue  # degenerate or too steep: not a foothold
+    return FootholdSet(out)
+
+
+def coverage(footholds, origin, shape, resolution: float) -> np.ndarray:
+    """uint8 mask of the cells whose centres some foothold covers (figure 6.7 metric)."""
+    out = np.zeros(shape, np.uint8)
+    for f in footholds:
+        poly = f.vertices[:, :2] if isinstance(f, ConvexFoothold) else np.asarray(f)
+        I, J = covered_cells(poly, origin, shape, resolution)
+        out[I, J] = 1
+    return out

@@ -1,0 +1,95 @@
+"""Elevation map in, footholds out, never an exception (thesis fig. 6.1).
+
+``Pipeline`` runs inpaint -> segmentation -> convex decomposition -> plane fit and
+times each stage. The segmentation is S3 or a plane-segmentation baseline (anything
+with ``segment(elevation, resolution, origin) -> result with .mask and .height``). Bad
+input (no finite cell, tiny maps, wrong types) or an internal failure gives a status and
+the previous foothold set (or an empty one), as the control loop expects.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cfmpfc.perception.decomposition import DecompositionSettings, convex_pieces, fit_footholds
+from cfmpfc.perception.inpaint import inpaint
+from cfmpfc.perception.s3 import S3, S3Settings
+from cfmpfc.terrain import FootholdSet
+
+MIN_CELLS = 8  # smaller maps cannot hold the filters' windows
+
+
+@dataclass
+class PerceptionResult:
+    status: str
+    footholds: FootholdSet
+    mask: np.ndarray | None = None
+    height: np.ndarray | None = None
+    origin: tuple[int, int] = (0, 0)
+    timings: dict = field(default_factory=dict)
+    pieces: list = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+
+class Pipeline:
+    """One segmentation method wrapped with inpainting and the decomposition."""
+
+    def __init__(self, segmenter=None, inpainting: str | None = None,
+                 decomposition: DecompositionSettings | None = None, decompose: bool = True):
+        self.segmenter = segmenter if segmenter is not None else S3(S3Settings())
+        default = getattr(getattr(self.segmenter, "settings", None), "inpainting", "ns")
+        self.inpainting = inpainting or default
+        self.decomposition = decomposition or DecompositionSettings()
+        self.decompose = decompose
+        self._last = FootholdSet()
+
+    def reset(self) -> None:
+        self._last = FootholdSet()
+        if hasattr(self.segmenter, "reset"):
+            self.segmenter.reset()
+
+    def _fail(self, status: str, timings: dict | None = None) -> PerceptionResult:
+        return PerceptionResult(status, self._last, timings=timings or {})
+
+    def process(self, elevation, resolution: float, origin=(0, 0)) -> PerceptionResult:
+        try:
+            return self._process(elevation, resolution, origin)
+        except Exception as exc:  # the control loop must never see an exception
+            return self._fail(f"error: {type(exc).__name__}: {exc}")
+
+    def _process(self, elevation, resolution, origin) -> PerceptionResult:
+        try:
+            e = np.asarray(elevation, dtype=np.float64)
+            resolution = float(resolution)
+            origin = (int(origin[0]), int(origin[1]))
+        except (TypeError, ValueError):
+            return self._fail("bad_input")
+        if e.ndim != 2 or not np.isfinite(resolution) or resolution <= 0:
+            return self._fail("bad_input")
+        if min(e.shape) < MIN_CELLS:
+            return self._fail("map_too_small")
+        timings = {}
+        t0 = time.perf_counter()
+        filled = inpaint(e, self.inpainting)
+        t1 = time.perf_counter()
+        timings["inpaint"] = t1 - t0
+        if filled is None:
+            return self._fail("no_data", timings)
+        seg = self.segmenter.segment(filled, resolution, origin)
+        t2 = time.perf_counter()
+        timings["segment"] = t2 - t1
+        pieces, footholds = [], FootholdSet()
+        if self.decompose:
+            pieces = convex_pieces(seg.mask, origin, resolution, self.decomposition)
+            t3 = time.perf_counter()
+            footholds = fit_footholds(pieces, seg.height, origin, resolution)
+            t4 = time.perf_counter()
+            timings["decompose"], timings["plane_fit"] = t3 - t2, t4 - t3
+        timings["total"] = time.perf_counter() - t0
+        self._last = footholds
+        return PerceptionResult("ok", footholds, seg.mask, seg.height, origin, timings, pieces)

@@ -1,0 +1,246 @@
+"""Planar polygon geometry for the convex decomposition (thesis 6.2, algorithms 1-2).
+
+Polygons are ``(n, 2)`` float arrays of vertices in counter-clockwise order, no repeated
+closing vertex. ``acd`` is approximate convex decomposition after Lien and Amato (2006)
+for simple polygons (holes are opened into the boundary before, see decomposition.py):
+split at the deepest pocket vertex until every piece is within the concavity limit.
+``whittle`` cuts the convex hull of a nearly convex piece until no vertex of the piece
+lies inside it (algorithm 1), each cut from the max-margin problem of eq. 6.4 solved by
+rotating on the unit circle (algorithm 2).
+
+Cut sign: the thesis writes the hinge as ``max(a'(v_i - v_j), 0)``; with its halfspace
+``a'(x - v_i) <= 0`` that would penalise the vertices it keeps, so the penalty here is
+on the vertices the cut removes, ``max(a'(v_j - v_i), 0)``, which is the stated intent
+("contains as much of V as possible").
+"""
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+_EPS = 1e-12
+
+
+def _next(a: np.ndarray) -> np.ndarray:
+    """``np.roll(a, -1, axis=0)``, several times faster for small arrays."""
+    return np.concatenate((a[1:], a[:1]))
+
+
+def _prev(a: np.ndarray) -> np.ndarray:
+    return np.concatenate((a[-1:], a[:-1]))
+
+
+def signed_area(poly: np.ndarray) -> float:
+    x, y = poly[:, 0], poly[:, 1]
+    nx, ny = _next(x), _next(y)
+    return 0.5 * float(x @ ny - y @ nx)
+
+
+def ccw(poly: np.ndarray) -> np.ndarray:
+    return poly if signed_area(poly) >= 0 else poly[::-1].copy()
+
+
+def convex_hull_indices(points: np.ndarray) -> np.ndarray:
+    """Indices of the counter-clockwise convex hull (OpenCV's Sklansky, collinear dropped)."""
+    if len(points) < 3:
+        return np.arange(len(points))
+    idx = cv2.convexHull(points.astype(np.float32), clockwise=False, returnPoints=False)
+    idx = idx[:, 0].astype(int)
+    if len(idx) >= 3 and signed_area(points[idx]) < 0:
+        idx = idx[::-1]
+    return idx
+
+
+def edge_normals(poly: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Outward unit normals ``N`` and offsets ``c`` of a CCW convex polygon: ``N x <= c``."""
+    e = _next(poly) - poly
+    n = np.column_stack([e[:, 1], -e[:, 0]])
+    length = np.linalg.norm(n, axis=1)
+    keep = length > _EPS
+    n = n[keep] / length[keep, None]
+    return n, np.einsum("ij,ij->i", n, poly[keep])
+
+
+def clip(poly: np.ndarray, a: np.ndarray, b: float) -> np.ndarray:
+    """The convex polygon intersected with the halfplane ``a . x <= b``."""
+    s = poly @ a - b
+    if np.all(s <= 0):
+        return poly
+    out = []
+    m = len(poly)
+    for k in range(m):
+        p, q, sp, sq = poly[k], poly[(k + 1) % m], s[k], s[(k + 1) % m]
+        if sp <= 0:
+            out.append(p)
+        if (sp < 0 < sq) or (sq < 0 < sp):
+            out.append(p + (q - p) * (sp / (sp - sq)))
+    return np.array(out) if len(out) >= 3 else np.zeros((0, 2))
+
+
+# -- whittling (algorithms 1 and 2) -------------------------------------------------------
+def make_cut(vertices: np.ndarray, i: int, a0: np.ndarray, tol: float = 1e-3,
+             step: float = 0.3, beta: float = 0.5, max_iter: int = 100) -> np.ndarray:
+    """Unit ``a`` minimising ``sum_j max(a'(v_j - v_i), 0)^2`` (eq. 6.4, algorithm 2).
+
+    Rotates ``a`` on the unit circle against the tangential gradient with a
+    backtracking line search; the first trial angle is ``step`` at the start and twice
+    the last accepted angle after that. Stops when the tangential part of the gradient
+    is below ``tol`` times its norm (an angle error of about ``tol`` radians).
+    """
+    d = np.delete(vertices, i, axis=0) - vertices[i]
+    dx, dy = d[:, 0].copy(), d[:, 1].copy()
+
+    def f(c, s):
+        h = dx * c + dy * s
+        np.maximum(h, 0.0, out=h)
+        return float(h @ h), h
+
+    norm = math.hypot(a0[0], a0[1])
+    xc, xs = a0[0] / norm, a0[1] / norm
+    fx, h = f(xc, xs)
+    trial = step
+    for _ in range(max_iter):
+        gx, gy = 2.0 * float(h @ dx), 2.0 * float(h @ dy)
+        theta = gx * xs - gy * xc  # (grad f - x <grad f, x>) x x, as a scalar
+        if abs(theta) <= tol * max(math.hypot(gx, gy), 1e-300):
+            break
+        angle = math.copysign(trial, theta)
+        while True:
+            ca, sa = math.cos(angle), math.sin(angle)
+            yc, ys = ca * xc - sa * xs, sa * xc + ca * xs
+            r = math.hypot(yc, ys)  # re-normalise against drift
+            yc, ys = yc / r, ys / r
+            fy, hy = f(yc, ys)
+            if fy <= fx or abs(angle) < 1e-12:
+                break
+            angle *= beta
+        if fy > fx:
+            break
+        xc, xs, fx, h = yc, ys, fy, hy
+        trial = min(step, 2.0 * abs(angle))
+    return np.array([xc, xs])
+
+
+def whittle(vertices: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    """Convex polygon inside the hull of ``vertices`` with no vertex in its interior."""
+    V = np.asarray(vertices, float)
+    P = V[convex_hull_indices(V)]
+    if len(P) < 3:
+        return np.zeros((0, 2))
+    N, c = edge_normals(P)
+    depth = np.min(c[None, :] - V @ N.T, axis=1)  # distance to the hull boundary
+    for i in np.argsort(-depth, kind="stable"):
+        slack = c - N @ V[i]
+        if np.min(slack) <= tol:
+            continue  # on or outside the boundary of P
+        a = make_cut(V, int(i), N[int(np.argmin(slack))])
+        P = clip(P, a, float(a @ V[i]))
+        if len(P) < 3:
+            return np.zeros((0, 2))
+        N, c = edge_normals(P)
+    return P
+
+
+def reduce_vertices(poly: np.ndarray, max_vertices: int, min_turn: float = 1e-4) -> np.ndarray:
+    """Drop vertices of a convex polygon, least area lost first; the result is inside it."""
+    P = poly
+    while len(P) > 3:
+        prev, nxt = _prev(P), _next(P)
+        tri = 0.5 * np.abs((P[:, 0] - prev[:, 0]) * (nxt[:, 1] - prev[:, 1])
+                           - (P[:, 1] - prev[:, 1]) * (nxt[:, 0] - prev[:, 0]))
+        k = int(np.argmin(tri))
+        if len(P) <= max_vertices and tri[k] > min_turn * max(abs(signed_area(P)), _EPS):
+            break
+        P = np.delete(P, k, axis=0)
+    return P
+
+
+# -- approximate convex decomposition ----------------------------------------------------
+def pocket_concavity(poly: np.ndarray, hull_idx: np.ndarray) -> np.ndarray:
+    """Each vertex's distance to the hull edge (bridge) that closes its pocket."""
+    n = len(poly)
+    conc = np.zeros(n)
+    hs = np.sort(hull_idx)
+    for a, b in zip(hs, _next(hs)):
+        span = (b - a) % n
+        if span <= 1:
+            continue
+        idx = (a + np.arange(1, span)) % n
+        e = poly[b] - poly[a]
+        length = np.hypot(e[0], e[1])
+        if length < _EPS:
+            continue
+        rel = poly[idx] - poly[a]
+        conc[idx] = np.abs(rel[:, 0] * e[1] - rel[:, 1] * e[0]) / length
+    return conc
+
+
+def _orient(a, b, c):
+    return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
+
+
+def _crossings(p: np.ndarray, Q: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``(K, n)``: does segment p-Q[k] properly cross edge A[e]-B[e] (touching excluded)."""
+    P = p[None, None, :]
+    Qk = Q[:, None, :]
+    Ae, Be = A[None, :, :], B[None, :, :]
+    d1, d2 = _orient(Ae, Be, P), _orient(Ae, Be, Qk)
+    d3, d4 = _orient(P, Qk, Ae), _orient(P, Qk, Be)
+    return (d1 * d2 < -_EPS) & (d3 * d4 < -_EPS)
+
+
+def _inside(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """Crossing-number point-in-polygon for many points."""
+    x, y = points[:, 0:1], points[:, 1:2]
+    a, b = poly, _next(poly)
+    ay, by = a[None, :, 1], b[None, :, 1]
+    straddle = (ay > y) != (by > y)
+    xint = a[None, :, 0] + (y - ay) * (b[None, :, 0] - a[None, :, 0]) / np.where(by != ay, by - ay, 1.0)
+    return (np.count_nonzero(straddle & (x < xint), axis=1) % 2) == 1
+
+
+def _best_diagonal(poly: np.ndarray, r: int, conc: np.ndarray, limit: float) -> int | None:
+    n = len(poly)
+    cand = np.array([s for s in range(n) if (s - r) % n not in (0, 1, n - 1)])
+    if len(cand) == 0:
+        return None
+    p = poly[r]
+    A, B = poly, _next(poly)
+    ok = ~np.any(_crossings(p, poly[cand], A, B), axis=1)
+    mid = 0.5 * (p + poly[cand])
+    ok &= _inside(mid, poly)
+    if not np.any(ok):
+        return None
+    cand = cand[ok]
+    dist = np.linalg.norm(poly[cand] - p, axis=1)
+    cost = dist / (1.0 + conc[cand] / max(limit, _EPS))  # short cuts, to other notches
+    return int(cand[np.argmin(cost)])
+
+
+def acd(poly: np.ndarray, concavity: float, max_pieces: int = 64) -> list[np.ndarray]:
+    """Split a simple CCW polygon until every piece's pocket depth is <= ``concavity``."""
+    out: list[np.ndarray] = []
+    stack = [ccw(np.asarray(poly, float))]
+    while stack:
+        P = stack.pop()
+        if len(P) < 3:
+            continue
+        if len(out) + len(stack) >= max_pieces:
+            out.append(P)
+            continue
+        conc = pocket_concavity(P, convex_hull_indices(P))
+        r = int(np.argmax(conc))
+        if conc[r] <= concavity:
+            out.append(P)
+            continue
+        s = _best_diagonal(P, r, conc, concavity)
+        if s is None:
+            out.append(P)
+            continue
+        i, j = sorted((r, s))
+        first = P[i:j + 1]
+        second = np.vstack([P[j:], P[:i + 1]])
+        stack.extend([first, second])
+    return out
