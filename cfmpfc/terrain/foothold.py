@@ -279,6 +279,7 @@ class FootholdSet:
 
     def __init__(self, footholds: Iterable[ConvexFoothold] = ()):
         self.footholds: list[ConvexFoothold] = list(footholds)
+        self._edges = None  # stacked edges for vectorised distances, built on first use
         for i, f in enumerate(self.footholds):
             if not isinstance(f, ConvexFoothold):
                 raise ValueError(f"footholds[{i}]: expected ConvexFoothold, got {type(f).__name__}")
@@ -292,12 +293,33 @@ class FootholdSet:
     def __getitem__(self, i: int) -> ConvexFoothold:
         return self.footholds[i]
 
+    def distances_xy(self, xy) -> np.ndarray:
+        """Horizontal distance from a point to every foothold (0 inside), vectorised."""
+        if not self.footholds:
+            return np.zeros(0)
+        if self._edges is None:
+            a = [f._verts2 for f in self.footholds]
+            starts = np.cumsum([0] + [len(v) for v in a[:-1]])
+            a_all = np.vstack(a)
+            d_all = np.vstack([np.roll(v, -1, axis=0) - v for v in a])
+            rows = np.vstack([f._A2 / np.linalg.norm(f._A2, axis=1)[:, None] for f in self.footholds])
+            rhs = np.concatenate([f._c2 / np.linalg.norm(f._A2, axis=1) for f in self.footholds])
+            row_starts = np.cumsum([0] + [len(f._c2) for f in self.footholds[:-1]])
+            self._edges = (a_all, d_all, starts, rows, rhs, row_starts)
+        a, d, starts, rows, rhs, row_starts = self._edges
+        q = np.asarray(xy, float)[:2]
+        t = np.clip(np.einsum("ij,ij->i", q - a, d) / np.einsum("ij,ij->i", d, d), 0.0, 1.0)
+        edge = np.linalg.norm(a + t[:, None] * d - q, axis=1)
+        dist = np.minimum.reduceat(edge, starts)
+        inside = np.maximum.reduceat(rows @ q - rhs, row_starts) <= 0.0
+        return np.where(inside, 0.0, dist)
+
     def near(self, point, radius: float, max_count: int | None = None) -> tuple["FootholdSet", list[int]]:
         """Footholds within ``radius`` (horizontal distance) of ``point``, closest first.
 
         Returns the pruned set and the indices into this set.
         """
-        d = np.array([f.distance_xy(point) for f in self.footholds])
+        d = self.distances_xy(point)
         idx = [int(i) for i in np.argsort(d, kind="stable") if d[i] <= radius]
         if max_count is not None:
             idx = idx[:max_count]

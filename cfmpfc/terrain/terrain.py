@@ -148,7 +148,7 @@ def _slab(x0: float, x1: float, y0: float, y1: float, top: float, depth: float =
     return Box([(x0 + x1) / 2, (y0 + y1) / 2, top - depth / 2], [x1 - x0, y1 - y0, depth])
 
 
-def flat(length: float = 12.0, width: float = 4.0, goal_x: float | None = None) -> Terrain:
+def flat(length: float = 6.0, width: float = 4.0, goal_x: float | None = None) -> Terrain:
     return Terrain("flat", (_slab(-2.0, length, -width / 2, width / 2, 0.0),),
                    goal_x if goal_x is not None else length - 2.0, floor_z=0.0)
 
