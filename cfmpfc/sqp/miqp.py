@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import lapack
 
-from cfmpfc.sqp.qp import INF, CondensedQp, QpProblem, condense, daqp_status, make_qp_solver, QpStatus
+from cfmpfc.sqp.qp import INF, CondensedQp, QpProblem, QpStatus, condense, daqp_status, make_qp_solver
 
 
 # ---------------------------------------------------------------------------- data
@@ -70,6 +70,15 @@ class Region:
             object.__setattr__(self, "b" if nm == "A" else "beq", v / s)
         object.__setattr__(self, "finite", bool(np.isfinite(A).all() and np.isfinite(b).all()
                                                 and np.isfinite(Aeq).all() and np.isfinite(beq).all()))
+        # stacked once per region (regions outlive ticks): rows, rhs, plane mask, and the
+        # violation rows where each plane row also appears negated
+        A, b, Aeq, beq = self.A, self.b, self.Aeq, self.beq
+        if A.shape[0] + Aeq.shape[0] == 0:  # whole space: one trivially true row
+            A, b = np.zeros((1, d)), np.ones(1)
+        rows = np.concatenate([A, Aeq])
+        object.__setattr__(self, "_stack", (
+            rows, np.concatenate([b, beq]), np.r_[np.zeros(A.shape[0], bool), np.ones(Aeq.shape[0], bool)],
+            np.concatenate([rows, -Aeq]), np.concatenate([b, beq, -beq])))
 
     @property
     def dim(self) -> int:
@@ -108,26 +117,18 @@ class Group:
 
     @functools.cached_property
     def stacked(self):
-        """All regions' rows stacked: (rows, rhs, is_plane_row, first row of each region).
-
-        Cached on the group, so a controller that reuses its Group objects pays this once."""
-        d = len(self.index)
-        rows, rhs, eqs, starts, k = [], [], [], [], 0
-        for r in self.regions:
-            starts.append(k)
-            if r.A.shape[0] + r.Aeq.shape[0] == 0:  # whole space: a trivially true row
-                rows.append(np.zeros((1, d)))
-                rhs.append(np.ones(1))
-                eqs.append(np.zeros(1, bool))
-                k += 1
-                continue
-            rows += [r.A, r.Aeq]
-            rhs += [r.b, r.beq]
-            eqs += [np.zeros(r.A.shape[0], bool), np.ones(r.Aeq.shape[0], bool)]
-            k += r.A.shape[0] + r.Aeq.shape[0]
-        if not rows:
-            return np.zeros((0, d)), np.zeros(0), np.zeros(0, bool), np.zeros(0, int)
-        return np.concatenate(rows), np.concatenate(rhs), np.concatenate(eqs), np.asarray(starts + [k])
+        """All regions' rows stacked: (rows, rhs, is_plane_row, region starts (+ end),
+        violation rows, their rhs, their region starts).  Cached on the group."""
+        st = [r._stack for r in self.regions]
+        if not st:
+            d = len(self.index)
+            z = np.zeros(0, int)
+            return np.zeros((0, d)), np.zeros(0), np.zeros(0, bool), z, np.zeros((0, d)), np.zeros(0), z
+        n = np.cumsum([0] + [t[0].shape[0] for t in st])
+        nv = np.cumsum([0] + [t[3].shape[0] for t in st])
+        return (np.concatenate([t[0] for t in st]), np.concatenate([t[1] for t in st]),
+                np.concatenate([t[2] for t in st]), n, np.concatenate([t[3] for t in st]),
+                np.concatenate([t[4] for t in st]), nv[:-1])
 
 
 @dataclass(frozen=True)
@@ -171,9 +172,10 @@ class MiqpProblem:
     def has_nan(self) -> bool:
         if not all(r.finite for g in self.groups for r in g.regions):
             return True
-        arrs = [self.lA, self.uA, self.lb, self.ub] + [b for g in self.groups if g.box for b in g.box]
-        return any(np.isnan(a).any() for a in arrs) or not (
-            np.isfinite(self.H).all() and np.isfinite(self.f).all() and np.isfinite(self.A).all())
+        bnds = np.concatenate([self.lA, self.uA, self.lb, self.ub]
+                              + [b for g in self.groups if g.box for b in g.box])
+        total = float(self.H.sum() + self.f.sum() + self.A.sum())  # nan/inf propagate
+        return bool(np.isnan(bnds).any()) or not np.isfinite(total)
 
     def objective(self, x: np.ndarray) -> float:
         return float(0.5 * x @ self.H @ x + self.f @ x)
@@ -197,7 +199,8 @@ class MiqpProblem:
 
 
 class MiqpStatus(enum.Enum):
-    OPTIMAL = "optimal"
+    OPTIMAL = "optimal"          # certified global optimum
+    SOLVED = "solved"            # feasible, not certified (local solvers such as ADMM)
     INFEASIBLE = "infeasible"
     UNBOUNDED = "unbounded"
     NODE_LIMIT = "node_limit"
@@ -219,7 +222,7 @@ class MiqpResult:
     message: str = ""
 
 
-def _fail(status, solver, t0, message="", nodes=0, qps=0) -> MiqpResult:
+def _fail(status, message, solver, t0, nodes=0, qps=0) -> MiqpResult:
     return MiqpResult(status, None, np.inf, None, nodes, qps, {"total": time.perf_counter() - t0},
                       solver, message)
 
@@ -264,14 +267,16 @@ class _GroupRows:
 
     C: np.ndarray          # z = C v + c
     c: np.ndarray
-    G: np.ndarray          # all region rows in v
+    G: np.ndarray          # all region rows in v (node QPs take slices of these)
     h: np.ndarray
-    eq: np.ndarray         # row is a plane equality
-    starts: np.ndarray     # first row of each region (for reduceat)
-    ends: np.ndarray
-    inv2s: np.ndarray      # 1 / (2 gamma' H^+ gamma) per row (0 when no bound)
-    lo: np.ndarray         # row bounds when the region is assigned: h above, h or -inf below
+    lo: np.ndarray         # h on plane rows, -inf elsewhere
     sense: np.ndarray      # DAQP sense: 5 on plane rows
+    starts: np.ndarray     # region i owns rows starts[i]:ends[i]
+    ends: np.ndarray
+    Gv: np.ndarray         # the same rows with every plane row also negated: violation = Gv v - hv
+    hv: np.ndarray
+    vstarts: np.ndarray    # reduceat offsets into Gv
+    inv2s: np.ndarray      # per Gv row, 1 / (2 gamma' H^+ gamma) (0 where no bound)
 
 
 class ReducedMiqp:
@@ -285,6 +290,7 @@ class ReducedMiqp:
         self.cq = cq
         A, lo, hi, sense = [cq.A], [cq.lo], [cq.hi], [cq.sense]
         self.groups: list[_GroupRows] = []
+        shared = {}
         for g in p.groups:
             idx = list(g.index)
             C, c = cq.Z[idx], cq.x0[idx]
@@ -293,44 +299,60 @@ class ReducedMiqp:
                 lo.append(g.box[0] - c)
                 hi.append(g.box[1] - c)
                 sense.append(np.zeros(len(idx), np.int32))
-            R, rb, e, starts = g.stacked
+            key = id(g.regions)
+            if key not in shared:  # MPFC gives every footstep the same foothold list
+                shared[key] = g.stacked
+            R, rb, e, starts, Rv, rbv, vstarts = shared[key]
             G, h = R @ C, rb - R @ c
-            self.groups.append(_GroupRows(C, c, G, h, e, starts[:-1], starts[1:], np.zeros(len(h)),
-                                          np.where(e, h, -INF), np.where(e, 5, 0).astype(np.int32)))
-        self.A, self.lo, self.hi = np.vstack(A), np.concatenate(lo), np.concatenate(hi)
-        self.sense = np.concatenate(sense).astype(np.int32)
+            Gv, hv = Rv @ C, rbv - Rv @ c
+            self.groups.append(_GroupRows(C, c, G, h, np.where(e, h, -INF), np.where(e, 5, 0).astype(np.int32),
+                                          starts[:-1], starts[1:], Gv, hv, vstarts, np.zeros(len(hv))))
+        if len(A) > 1:
+            self.A, self.lo, self.hi = np.concatenate(A), np.concatenate(lo), np.concatenate(hi)
+            self.sense = np.concatenate(sense).astype(np.int32)
+        else:
+            self.A, self.lo, self.hi, self.sense = cq.A, cq.lo, cq.hi, cq.sense
+        if self.A.shape[0] == 0:  # DAQP wants at least one row
+            self.A, self.lo, self.hi = np.zeros((1, cq.f.shape[0])), -np.ones(1), np.ones(1)
+            self.sense = np.zeros(1, np.int32)
         self.metric_ok = False
         self.H = cq.H
+        if cq.H.shape[0] == 0:
+            return
         w, V, info = lapack.dsyev(cq.H)
         if info != 0:
             return
-        top = max(float(np.max(np.abs(w))), 1e-300)
+        top = max(float(np.abs(w).max()), 1e-300)
         pos = w > 1e-9 * top
-        if (~pos).any() and flat_reg > 0:
+        if not pos.all() and flat_reg > 0:
             # Flat directions without a linear term (e.g. a footstep height the cost ignores):
             # a tiny curvature there keeps DAQP on its fast path, changing the optimum by at
-            # most flat_reg * top / 2 * |v_flat|^2.
+            # most flat_reg * top / 2 * |v_flat|^2.  Bounds then use the same curvature.
             N = V[:, ~pos]
             flat = np.abs(N.T @ cq.f) <= 1e-12 * (1.0 + np.abs(cq.f).max())
             if flat.any():
-                Nf = N[:, flat]
-                self.H = cq.H + (flat_reg * top) * (Nf @ Nf.T)
+                self.H = cq.H + (flat_reg * top) * (N[:, flat] @ N[:, flat].T)
+                w = w.copy()
+                w[np.nonzero(~pos)[0][flat]] += flat_reg * top
+                pos = w > 1e-9 * top * flat_reg
         if metric and self.groups:
             self._metric(w, V, pos)
 
     def _metric(self, w, V, pos):
         """Per region row, the curvature of the objective along it (see module docstring)."""
-        Gall = np.vstack([gr.G for gr in self.groups])
+        Gall = np.concatenate([gr.Gv for gr in self.groups])
         Y = Gall @ V
-        sig = (Y[:, pos] ** 2 / w[pos]).sum(axis=1)
-        null = np.linalg.norm(Y[:, ~pos], axis=1) if (~pos).any() else np.zeros(len(sig))
-        scale = np.linalg.norm(Gall, axis=1) + 1e-300
-        ok = (null <= 1e-7 * scale) & (sig > 1e-300)
+        sig = (Y[:, pos] ** 2) @ (1.0 / w[pos])
+        if not pos.all():
+            null = (Y[:, ~pos] ** 2).sum(axis=1)
+            ok = null <= 1e-14 * (Gall ** 2).sum(axis=1)
+        else:
+            ok = sig > 0
         inv = np.where(ok, 0.5 / np.where(ok, sig, 1.0), 0.0) * (1.0 - 1e-9)
         k = 0
         for gr in self.groups:
-            gr.inv2s = inv[k:k + len(gr.h)]
-            k += len(gr.h)
+            gr.inv2s = inv[k:k + len(gr.hv)]
+            k += len(gr.hv)
         self.metric_ok = True
 
     def node_qp(self, assignment):
@@ -345,36 +367,36 @@ class ReducedMiqp:
                 se.append(gr.sense[s0:s1])
         if len(A) == 1:
             return self.A, self.lo, self.hi, self.sense
-        return np.vstack(A), np.concatenate(lo), np.concatenate(hi), np.concatenate(se)
+        return np.concatenate(A), np.concatenate(lo), np.concatenate(hi), np.concatenate(se)
 
     def solve_node(self, assignment, primal_tol=1e-9):
-        """(status, v, reduced objective incl. constant)."""
-        import daqp
+        """(status, v, objective incl. constant); the QP in v, one DAQP call."""
         A, lo, hi, se = self.node_qp(assignment)
-        cq = self.cq
-        if A.shape[0] == 0:
-            A, lo, hi, se = np.zeros((1, cq.f.shape[0])), -np.ones(1), np.ones(1), np.zeros(1, np.int32)
-        v, fv, flag, _ = daqp.solve(self.H, cq.f, A, np.minimum(hi, INF), np.maximum(lo, -INF),
-                                    se, primal_tol=primal_tol)
-        st = daqp_status(flag)
-        if st is QpStatus.SOLVED and not np.all(np.isfinite(v)):
-            st = QpStatus.NUMERICAL_ERROR
-        return st, v, (fv + cq.const if st is QpStatus.SOLVED else np.inf)
+        v, fv, flag, _ = _daqp_solve(self.H, self.cq.f, A, hi, lo, se, primal_tol=primal_tol)
+        if flag == 1 or flag == 2:
+            return QpStatus.SOLVED, v, fv + self.cq.const
+        return daqp_status(flag), v, np.inf
 
     def violations(self, g: int, v: np.ndarray):
-        """Per-row and per-region violation of group g at v."""
+        """Per-row (plane rows twice, both signs) and per-region violation of group g at v."""
         gr = self.groups[g]
-        r = gr.G @ v - gr.h
-        r = np.where(gr.eq, np.abs(r), r)
-        return r, np.maximum.reduceat(r, gr.starts)
+        r = gr.Gv @ v - gr.hv
+        return r, np.maximum.reduceat(r, gr.vstarts)
 
     def child_bounds(self, g: int, rows_viol: np.ndarray):
         """Quadratic-growth lower bound increment for each region of group g."""
         gr = self.groups[g]
         if not self.metric_ok:
-            return np.zeros(len(gr.starts))
-        q = np.maximum(rows_viol, 0.0) ** 2 * gr.inv2s
-        return np.maximum.reduceat(q, gr.starts)
+            return np.zeros(len(gr.vstarts))
+        q = np.maximum(rows_viol, 0.0)
+        return np.maximum.reduceat(q * q * gr.inv2s, gr.vstarts)
+
+
+def _daqp_solve(*args, **kw):
+    import daqp
+    global _daqp_solve
+    _daqp_solve = daqp.solve  # bind once: the call sits on every node's path
+    return daqp.solve(*args, **kw)
 
 
 # ---------------------------------------------------------------------------- branch and bound
@@ -431,7 +453,7 @@ class BranchAndBound:
                       QpStatus.UNBOUNDED: MiqpStatus.UNBOUNDED}.get(st, MiqpStatus.NUMERICAL_ERROR)
             if status is MiqpStatus.UNBOUNDED:  # relaxation unbounded: fall back to enumeration
                 return self._finish(*self._enumerate(), t0, t_root)
-            return _fail(status, self.name, t0, f"root relaxation: {st.value}", nodes, qps)
+            return _fail(status, f"root relaxation: {st.value}", self.name, t0, nodes, qps)
         UB, best_v, best_a = np.inf, None, None
 
         def cut():  # prune a bound at or above this
@@ -510,7 +532,7 @@ class BranchAndBound:
             expand(a, v, Jn)
         if best_v is None:
             status = MiqpStatus.NODE_LIMIT if limited else MiqpStatus.INFEASIBLE
-            return _fail(status, self.name, t0, "no feasible assignment", nodes, qps)
+            return _fail(status, "no feasible assignment", self.name, t0, nodes, qps)
         status = MiqpStatus.NODE_LIMIT if limited else MiqpStatus.OPTIMAL
         return self._finish(status, best_v, best_a, nodes, qps, t0, t_root)
 
@@ -565,7 +587,7 @@ class BruteForce:
             if r.status.ok and r.objective < best[0]:
                 best = (r.objective, r.x, a)
         if best[1] is None:
-            return _fail(MiqpStatus.INFEASIBLE, self.name, t0, "no feasible assignment", n, n)
+            return _fail(MiqpStatus.INFEASIBLE, "no feasible assignment", self.name, t0, n, n)
         return MiqpResult(MiqpStatus.OPTIMAL, best[1], best[0], np.asarray(best[2]), n, n,
                           {"total": time.perf_counter() - t0}, self.name)
 
@@ -723,7 +745,12 @@ class GurobiMiqp:
 
 
 class DaqpBnb:
-    """DAQP's own binary branch and bound (open source) on the big-M model."""
+    """DAQP's own binary branch and bound (open source) on the big-M model.
+
+    It gets the same condensed, regularised dense QP as ``BranchAndBound`` (so the comparison
+    is about the search, not the linear algebra), with binaries ``mu`` appended.  The binaries
+    carry a tiny curvature eps * mu^2 that DAQP needs; with sum(mu_g) = 1 it adds the same
+    constant eps * G to every integer point."""
 
     name = "daqp_bnb"
 
@@ -738,19 +765,47 @@ class DaqpBnb:
         t0 = time.perf_counter()
         self.problem, self._bad = problem, _check(problem)
         if self._bad is None:
-            p, s = problem, self.settings
-            A, lo, hi, nb = big_m_rows(p, s.big_m)
-            n = p.n + nb
-            H = np.zeros((n, n))
-            H[:p.n, :p.n] = p.H
-            f = np.r_[p.f, np.zeros(nb)]
-            # simple bounds for all variables first (binaries carry sense 16), then rows
-            bl = np.r_[p.lb, np.zeros(nb), lo]
-            bu = np.r_[p.ub, np.ones(nb), hi]
-            sense = np.zeros(len(bl), np.int32)
-            sense[p.n:n] = 16
-            sense[n:][lo == hi] = 5
-            self._data = (H, f, A, np.minimum(bu, INF), np.maximum(bl, -INF), sense)
+            red = ReducedMiqp(problem, metric=False, boxes=False)
+            self._red = red
+            if not red.cq.consistent:
+                self._bad = (MiqpStatus.INFEASIBLE, "equality rows inconsistent")
+        if self._bad is None:
+            M, nv = self.settings.big_m, red.cq.f.shape[0]
+            nb = sum(len(g.regions) for g in problem.groups)
+            rows, hi, k = [], [], nv
+            one_rows = []
+            for gr, g in zip(red.groups, problem.groups):
+                one = np.zeros(nv + nb)
+                for i in range(len(g.regions)):
+                    s0, s1 = gr.vstarts[i], (gr.vstarts[i + 1] if i + 1 < len(gr.vstarts) else len(gr.hv))
+                    blk = np.zeros((s1 - s0, nv + nb))
+                    blk[:, :nv] = gr.Gv[s0:s1]
+                    blk[:, k] = M
+                    rows.append(blk)
+                    hi.append(gr.hv[s0:s1] + M)
+                    one[k] = 1.0
+                    k += 1
+                one_rows.append(one)
+            base = np.zeros((red.A.shape[0], nv + nb))
+            base[:, :nv] = red.A
+            A = np.concatenate([base] + rows + [np.array(one_rows)])
+            top = max(float(np.abs(np.diag(red.H)).max()), 1.0)
+            H = np.zeros((nv + nb, nv + nb))
+            H[:nv, :nv] = red.H
+            H[nv:, nv:] = np.eye(nb) * 1e-8 * top
+            f = np.r_[red.cq.f, np.zeros(nb)]
+            nr = sum(r.shape[0] for r in rows)
+            G = len(one_rows)
+            bu = np.r_[np.ones(nb), red.hi, np.concatenate(hi) if rows else [], np.ones(G)]
+            bl = np.r_[np.zeros(nb), red.lo, np.full(nr, -INF), np.ones(G)]
+            sense = np.zeros(len(bu), np.int32)
+            sense[:nb] = 16
+            sense[nb:nb + red.A.shape[0]] = red.sense
+            sense[-G:] = 5
+            # DAQP reads leading bounds as simple bounds on the first variables: put mu first
+            perm = np.r_[np.arange(nv, nv + nb), np.arange(nv)]
+            self._perm, self._nv, self._nb = perm, nv, nb
+            self._data = (H[np.ix_(perm, perm)], f[perm], A[:, perm], bu, bl, sense)
         self._setup_time = time.perf_counter() - t0
 
     def solve(self) -> MiqpResult:
@@ -758,18 +813,18 @@ class DaqpBnb:
         t0 = time.perf_counter()
         if self._bad is not None:
             return _fail(*self._bad, self.name, t0)
-        x, _, flag, info = daqp.solve(*self._data, primal_tol=self.settings.feas_tol)
+        y, _, flag, info = daqp.solve(*self._data, primal_tol=self.settings.feas_tol)
         t1 = time.perf_counter()
         timings = {"setup": self._setup_time, "solve": t1 - t0, "total": t1 - t0}
-        st = daqp_status(flag)
-        p = self.problem
-        if st is not QpStatus.SOLVED:
-            ms = {QpStatus.INFEASIBLE: MiqpStatus.INFEASIBLE}.get(st, MiqpStatus.NUMERICAL_ERROR)
-            return MiqpResult(ms, None, np.inf, None, int(info.get("nodes", 0)), 0, timings, self.name)
-        x = np.asarray(x)
-        return MiqpResult(MiqpStatus.OPTIMAL, x[:p.n], p.objective(x[:p.n]),
-                          _assignment_from_mu(p, x[p.n:]), int(info.get("nodes", 0)), 0, timings,
-                          self.name)
+        p, nb = self.problem, self._nb
+        if flag < 1:
+            ms = {-1: MiqpStatus.INFEASIBLE}.get(int(flag), MiqpStatus.NUMERICAL_ERROR)
+            return MiqpResult(ms, None, np.inf, None, int(info.get("nodes", 0)), 0, timings, self.name,
+                              f"daqp exit flag {flag}")
+        y = np.asarray(y)
+        x = self._red.cq.to_x(y[nb:])
+        return MiqpResult(MiqpStatus.OPTIMAL, x, p.objective(x), _assignment_from_mu(p, y[:nb]),
+                          int(info.get("nodes", 0)), 0, timings, self.name)
 
 
 MIQP_SOLVERS = {"bnb": BranchAndBound, "gurobi": GurobiMiqp, "daqp_bnb": DaqpBnb,

@@ -442,45 +442,52 @@ class CondensedQp:
 
 
 def _null_space(Aeq, beq, tol):
-    """(Z, x0): orthonormal null space of Aeq and the least-norm solution of Aeq x = beq.
+    """(Z, x0, consistent): null space of Aeq and the least-norm solution of Aeq x = beq.
     Householder QR (fast for these sizes); SVD when the rows are rank deficient."""
     me, n = Aeq.shape
     if me <= n:
         qr, tau, _, info = lapack.dgeqrf(Aeq.T)
-        d = np.abs(np.diag(qr[:me, :me]))
+        d = np.abs(qr.diagonal()[:me])
         if info == 0 and d.min() > tol * max(1.0, d.max()):
-            R = np.triu(qr[:me, :me])
-            Q, _, info = lapack.dorgqr(np.hstack([qr, np.zeros((n, n - me))]), tau)
-            if info == 0:
-                return Q[:, me:], Q[:, :me] @ np.linalg.solve(R.T, beq)
+            Rt = qr[:me].T  # lower triangle of R'; the rest is ignored by dtrtrs
+            y, info1 = lapack.dtrtrs(Rt, beq, lower=1)
+            W = np.zeros((n, n), order="F")
+            W[:, :me] = qr
+            Q, _, info2 = lapack.dorgqr(W, tau, overwrite_a=1)
+            if info1 == 0 and info2 == 0:
+                return Q[:, me:], Q[:, :me] @ y, True  # full row rank: always consistent
     U, s, Vt = np.linalg.svd(Aeq, full_matrices=True)
     r = int((s > tol * max(1.0, s[0])).sum())
-    return Vt[r:].T, Vt[:r].T @ ((U[:, :r].T @ beq) / s[:r])
+    x0 = Vt[:r].T @ ((U[:, :r].T @ beq) / s[:r])
+    return Vt[r:].T, x0, bool(np.abs(Aeq @ x0 - beq).max() <= 1e-8 * (1.0 + np.abs(beq).max()))
 
 
 def condense(H, f, A, lA, uA, lb, ub, *, eliminate: bool = True, tol: float = 1e-10) -> CondensedQp:
-    """Bounds become rows; equality rows (lo == hi) are eliminated through an SVD null space
-    when ``eliminate``, else kept as DAQP equality rows (sense 5)."""
+    """Bounds become rows; equality rows (lo == hi) are eliminated through a QR null space
+    when ``eliminate``, else kept as DAQP equality rows (sense 5).  Infinite bounds are
+    clipped to +-1e30 (DAQP's infinity).  Written with few numpy calls: at these sizes each
+    call's overhead costs more than its arithmetic."""
     n = f.shape[0]
-    I = np.eye(n)
-    fin_b = np.isfinite(lb) | np.isfinite(ub)
-    rows = np.vstack([A, I[fin_b]]) if A.shape[0] else I[fin_b]
+    fin_b = np.nonzero(np.isfinite(lb) | np.isfinite(ub))[0]
+    nb = fin_b.shape[0]
+    rows = np.zeros((A.shape[0] + nb, n))
+    rows[:A.shape[0]] = A
+    rows[A.shape[0] + np.arange(nb), fin_b] = 1.0
     lo = np.concatenate([lA, lb[fin_b]])
     hi = np.concatenate([uA, ub[fin_b]])
     eq = lo == hi
-    keep = eq | np.isfinite(lo) | np.isfinite(hi)
-    rows, lo, hi, eq = rows[keep], lo[keep], hi[keep], eq[keep]
     if not eliminate or not eq.any():
         sense = np.where(eq, 5, 0).astype(np.int32)
-        return CondensedQp(np.zeros(n), I, H, f, 0.0, rows, lo, hi, sense)
+        return CondensedQp(np.zeros(n), np.eye(n), H, f, 0.0, rows, np.maximum(lo, -INF),
+                           np.minimum(hi, INF), sense)
     Aeq, beq = rows[eq], hi[eq]
-    Z, x0 = _null_space(Aeq, beq, tol)
-    consistent = bool(np.linalg.norm(Aeq @ x0 - beq) <= 1e-8 * (1.0 + np.linalg.norm(beq)))
-    Hx0 = H @ x0
-    Ain = rows[~eq]
+    Z, x0, consistent = _null_space(Aeq, beq, tol)
+    ne = ~eq
+    Ain = rows[ne]
     Ax0 = Ain @ x0
     HZ = H @ Z
     K = Z.T @ HZ
-    return CondensedQp(x0, Z, 0.5 * (K + K.T), Z.T @ (Hx0 + f), float(0.5 * x0 @ Hx0 + f @ x0),
-                       Ain @ Z, lo[~eq] - Ax0, hi[~eq] - Ax0,
-                       np.zeros(int((~eq).sum()), np.int32), consistent)
+    Hx0f = H @ x0 + f
+    return CondensedQp(x0, Z, 0.5 * (K + K.T), Z.T @ Hx0f, float(x0 @ (Hx0f - 0.5 * (Hx0f - f))),
+                       Ain @ Z, np.maximum(lo[ne] - Ax0, -INF), np.minimum(hi[ne] - Ax0, INF),
+                       np.zeros(Ain.shape[0], np.int32), consistent)

@@ -68,7 +68,8 @@ def agreement(times: dict, reference: str, other: str, rel: float = 1e-6) -> flo
     """Fraction of instances on which ``other`` reaches ``reference``'s objective within rel."""
     a, b = times[reference].objective, times[other].objective
     both_inf = ~np.isfinite(a) & ~np.isfinite(b)
-    close = np.abs(a - b) <= rel * np.maximum(1.0, np.abs(a))
+    with np.errstate(invalid="ignore"):
+        close = np.abs(a - b) <= rel * np.maximum(1.0, np.abs(a))
     return float(np.mean(both_inf | close)) if len(a) else float("nan")
 
 

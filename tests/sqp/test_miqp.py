@@ -1,0 +1,132 @@
+"""Branch and bound equals brute-force enumeration (and Gurobi / DAQP-BnB when installed)."""
+import numpy as np
+import pytest
+
+from cfmpfc.sqp.miqp import (BnbSettings, BranchAndBound, BruteForce, GurobiMiqp, Group,
+                             MiqpProblem, MiqpStatus, PeerSettings, Region, make_miqp_solver,
+                             solve_miqp)
+from cfmpfc.sqp.timing import agreement, random_footstep_miqp, time_miqp_solvers
+
+
+def polygon_on_plane(rng, center, dim):
+    """A random convex polygon around center (xy), on a random tilted plane when dim == 3."""
+    k = rng.integers(3, 7)
+    ang = np.sort(rng.uniform(0, 2 * np.pi, k))
+    nrm2 = np.c_[np.cos(ang), np.sin(ang)]
+    b = nrm2 @ center[:2] + rng.uniform(0.1, 0.4, k)
+    if dim == 2:
+        return Region(nrm2, b)
+    A = np.c_[nrm2, np.zeros(k)]
+    n = np.array([*rng.normal(0, 0.2, 2), 1.0])
+    return Region(A, b, n[None], np.array([n @ np.r_[center[:2], rng.uniform(-0.3, 0.3)]]))
+
+
+def random_instance(rng, n_groups=2, dim=3, n_regions=4, n_extra=3):
+    n = n_groups * dim + n_extra
+    M = rng.standard_normal((n, n))
+    H = M @ M.T + 0.05 * np.eye(n)
+    f = rng.standard_normal(n) * 2
+    A = rng.standard_normal((3, n))
+    lA, uA = np.array([0.1, -3.0, -3.0]), np.array([0.1, 3.0, 3.0])  # one equality row
+    lb, ub = np.full(n, -5.0), np.full(n, 5.0)
+    groups = []
+    for g in range(n_groups):
+        regs = [polygon_on_plane(rng, rng.uniform(-1.5, 1.5, 2), dim) for _ in range(n_regions)]
+        groups.append(Group(tuple(range(g * dim, (g + 1) * dim)), tuple(regs)))
+    return MiqpProblem(H, f, A, lA, uA, lb, ub, groups)
+
+
+def same(r, ref, rel=1e-6):
+    if ref.status is MiqpStatus.INFEASIBLE:
+        return r.status is MiqpStatus.INFEASIBLE
+    return r.status is MiqpStatus.OPTIMAL and abs(r.objective - ref.objective) <= rel * max(1.0, abs(ref.objective))
+
+
+@pytest.mark.parametrize("dim,n_groups", [(2, 2), (3, 2), (3, 3)])
+def test_bnb_equals_enumeration_random(dim, n_groups):
+    rng = np.random.default_rng(100 * dim + n_groups)
+    for _ in range(15):
+        p = random_instance(rng, n_groups, dim)
+        ref = solve_miqp(p, "brute_force")
+        r = solve_miqp(p, "bnb")
+        assert same(r, ref), (r.status, r.objective, ref.objective)
+        if r.status is MiqpStatus.OPTIMAL:
+            assert p.max_violation(r.x, r.assignment) <= 1e-6
+            assert np.all(p.A @ r.x <= p.uA + 1e-7) and np.all(p.A @ r.x >= p.lA - 1e-7)
+
+
+def test_bnb_equals_enumeration_footstep_instances():
+    rng = np.random.default_rng(7)
+    for _ in range(12):
+        p = random_footstep_miqp(rng, 2, 6)
+        ref = solve_miqp(p, "brute_force")
+        for settings in (BnbSettings(), BnbSettings(condense=False), BnbSettings(metric_bounds=False)):
+            r = solve_miqp(p, "bnb", settings)
+            assert same(r, ref), (settings, r.objective, ref.objective)
+
+
+def test_bad_inputs_give_statuses():
+    rng = np.random.default_rng(1)
+    p = random_instance(rng)
+    empty = MiqpProblem(p.H, p.f, p.A, p.lA, p.uA, p.lb, p.ub,
+                        (p.groups[0], Group(p.groups[1].index, ())))
+    r = solve_miqp(empty, "bnb")
+    assert r.status is MiqpStatus.INFEASIBLE and r.x is None and "no regions" in r.message
+    # every region of group 0 outside the variable bounds: all assignments infeasible
+    far = Region(np.array([[-1.0, 0, 0]]), np.array([-100.0]))
+    allbad = MiqpProblem(p.H, p.f, p.A, p.lA, p.uA, p.lb, p.ub,
+                         (Group(p.groups[0].index, (far, far)), p.groups[1]))
+    assert solve_miqp(allbad, "bnb").status is MiqpStatus.INFEASIBLE
+    assert solve_miqp(allbad, "brute_force").status is MiqpStatus.INFEASIBLE
+    H = p.H.copy()
+    H[0, 0] = np.nan
+    nan = MiqpProblem(H, p.f, p.A, p.lA, p.uA, p.lb, p.ub, p.groups)
+    for name in ("bnb", "brute_force", "daqp_bnb"):
+        assert solve_miqp(nan, name).status is MiqpStatus.INVALID_INPUT
+    nan_region = Region(np.array([[np.nan, 0, 0]]), np.array([1.0]))
+    p2 = MiqpProblem(p.H, p.f, p.A, p.lA, p.uA, p.lb, p.ub, (Group(p.groups[0].index, (nan_region,)),))
+    assert solve_miqp(p2, "bnb").status is MiqpStatus.INVALID_INPUT
+    with pytest.raises(ValueError, match="rel_gap"):
+        BnbSettings(rel_gap=-1)
+    with pytest.raises(ValueError, match="big_m"):
+        PeerSettings(big_m=0)
+    with pytest.raises(ValueError, match="name"):
+        make_miqp_solver("cplex")
+
+
+def test_no_groups_is_a_plain_qp():
+    rng = np.random.default_rng(2)
+    p = random_instance(rng)
+    plain = MiqpProblem(p.H, p.f, p.A, p.lA, p.uA, p.lb, p.ub, ())
+    r = solve_miqp(plain, "bnb")
+    assert r.status is MiqpStatus.OPTIMAL and r.assignment.shape == (0,)
+    assert abs(r.objective - solve_miqp(plain, "brute_force").objective) < 1e-7
+
+
+@pytest.mark.skipif(not GurobiMiqp.available(), reason="gurobipy (or its licence) not available")
+def test_bnb_equals_gurobi():
+    rng = np.random.default_rng(3)
+    probs = [random_footstep_miqp(rng, 2, 12) for _ in range(25)]
+    probs += [random_instance(rng, 2, 3) for _ in range(10)]
+    times = time_miqp_solvers(probs, ["gurobi", "bnb"])
+    assert agreement(times, "gurobi", "bnb") == 1.0
+    g = make_miqp_solver("gurobi")  # re-setup on the same sizes reuses the model
+    for p in probs[:3]:
+        g.setup(p)
+        assert same(solve_miqp(p, "bnb"), g.solve())
+
+
+def test_daqp_bnb_peer_mostly_agrees():
+    """DAQP's binary B&B on the big-M model is the open-source peer; report, not assert, misses."""
+    rng = np.random.default_rng(4)
+    probs = [random_footstep_miqp(rng, 2, 6) for _ in range(10)]
+    times = time_miqp_solvers(probs, ["bnb", "daqp_bnb"])
+    assert agreement(times, "bnb", "daqp_bnb", rel=1e-4) >= 0.6
+
+
+def test_timing_helper_reports_missing_solver(monkeypatch):
+    monkeypatch.setattr(GurobiMiqp, "available", staticmethod(lambda: False))
+    rng = np.random.default_rng(5)
+    t = time_miqp_solvers([random_footstep_miqp(rng, 2, 4)], ["bnb", "gurobi"])
+    assert t["bnb"].total.shape == (1,) and np.isfinite(t["bnb"].objective[0])
+    assert not t["gurobi"].available and "not available" in t["gurobi"].message
