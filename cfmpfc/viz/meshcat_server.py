@@ -8,7 +8,8 @@ every interface. Here the bridge is subclassed so that ``listen`` is always give
 
 Run as ``python -m cfmpfc.viz.meshcat_server``: it prints ``zmq_url=...`` and
 ``web_url=...`` on two lines, like meshcat's server, and serves until killed. It never
-opens a browser. :func:`start_server` launches it as a child process.
+opens a browser, and it exits when its parent process dies. :func:`start_server`
+launches it as a child process.
 """
 from __future__ import annotations
 
@@ -42,8 +43,8 @@ def _bridge_class():
 class ServerProcess:
     """A running loopback meshcat server: its URLs and how to stop it."""
 
-    def __init__(self, proc: subprocess.Popen, zmq_url: str, web_url: str, log_path: str):
-        self.proc, self.zmq_url, self.web_url, self.log_path = proc, zmq_url, web_url, log_path
+    def __init__(self, proc: subprocess.Popen, zmq_url: str, web_url: str):
+        self.proc, self.zmq_url, self.web_url = proc, zmq_url, web_url
 
     @property
     def pid(self) -> int:
@@ -53,7 +54,7 @@ class ServerProcess:
         return self.proc.poll() is None
 
     def stop(self) -> None:
-        """Terminate this server (only this process) and remove its log."""
+        """Terminate this server (only this process)."""
         if self.proc.poll() is None:
             self.proc.terminate()
             try:
@@ -63,14 +64,14 @@ class ServerProcess:
                 self.proc.wait()
         if self.proc.stdout:
             self.proc.stdout.close()
-        pathlib.Path(self.log_path).unlink(missing_ok=True)
 
 
 def start_server() -> ServerProcess:
     """Start the loopback server as a child process and wait for its two URL lines.
 
-    stderr goes to a temporary log file rather than a pipe: meshcat prints a line per
+    stderr goes to a temporary file rather than a pipe: meshcat prints a line per
     websocket connection, and a pipe nobody reads would eventually block the server.
+    The file is read if start-up fails, and unlinked either way (nothing is left behind).
     """
     env = dict(os.environ)
     root = str(pathlib.Path(__file__).resolve().parents[2])
@@ -78,20 +79,24 @@ def start_server() -> ServerProcess:
     fd, log_path = tempfile.mkstemp(prefix="cfmpfc-meshcat-", suffix=".log")
     with os.fdopen(fd, "w") as log:
         proc = subprocess.Popen([sys.executable, "-u", "-m", "cfmpfc.viz.meshcat_server"],
-                                stdout=subprocess.PIPE, stderr=log, stdin=subprocess.DEVNULL, bufsize=0,
-                                env=env, start_new_session=True)
+                                stdout=subprocess.PIPE, stderr=log,
+                                stdin=subprocess.DEVNULL, bufsize=0, env=env,
+                                start_new_session=True)
     urls, deadline = {}, time.monotonic() + _STARTUP_TIMEOUT
     while len(urls) < 2 and proc.poll() is None:
         remaining = deadline - time.monotonic()
         if remaining <= 0 or not select.select([proc.stdout], [], [], remaining)[0]:
             break
-        line = proc.stdout.readline().decode("utf-8", "replace").strip()
-        match = re.match(r"^(zmq_url|web_url)=(.*)$", line)
+        raw = proc.stdout.readline()
+        if not raw:
+            break                                       # EOF: the server went away
+        match = re.match(r"^(zmq_url|web_url)=(.*)$", raw.decode("utf-8", "replace").strip())
         if match:
             urls[match.group(1)] = match.group(2)
-    server = ServerProcess(proc, urls.get("zmq_url", ""), urls.get("web_url", ""), log_path)
+    server = ServerProcess(proc, urls.get("zmq_url", ""), urls.get("web_url", ""))
+    log_text = pathlib.Path(log_path).read_text(errors="replace")[-2000:]
+    pathlib.Path(log_path).unlink()     # the server keeps writing to the unlinked file
     if len(urls) < 2:
-        log_text = pathlib.Path(log_path).read_text(errors="replace")[-2000:]
         server.stop()
         raise RuntimeError(f"meshcat server did not start (exit code {proc.poll()}):\n"
                            f"{log_text}")
@@ -99,7 +104,17 @@ def start_server() -> ServerProcess:
 
 
 def main() -> int:
+    """Serve until killed, or until the process that started us is gone (no orphans)."""
+    import tornado.ioloop
+
+    parent = os.getppid()
     bridge = _bridge_class()(host=LOOPBACK)
+
+    def exit_if_orphaned():
+        if os.getppid() != parent:
+            bridge.ioloop.stop()
+
+    tornado.ioloop.PeriodicCallback(exit_if_orphaned, 1000).start()
     print(f"zmq_url={bridge.zmq_url}")
     print(f"web_url={bridge.web_url}")
     try:
