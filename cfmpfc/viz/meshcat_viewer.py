@@ -55,26 +55,32 @@ def _mesh_geometry(geom: pin.GeometryObject):
 class MeshcatViewer:
     """A meshcat scene with one robot, on a private loopback server.
 
-    ``robot`` is a :class:`cfmpfc.models.cassie.Cassie` (anything with ``model``,
-    ``geometry_models()`` and ``check_q``); ``None`` gives a scene without a robot
-    (terrain and plans only).
+    ``robot`` is a :class:`cfmpfc.models.cassie.Cassie` (anything with a free-flyer
+    ``model``, ``geometry_models()``, ``check_q`` and ``nominal_configuration()``; it
+    starts at the latter); ``None`` gives a scene without a robot (terrain and plans).
+    Use it as a context manager, or call :meth:`close`, to stop the server.
     """
 
     def __init__(self, robot=None, robot_name: str = "cassie"):
         self.robot, self.robot_name = robot, robot_name
-        self._server = start_server()
-        atexit.register(self._server.stop)
-        with contextlib.redirect_stdout(io.StringIO()):   # meshcat prints the URL itself
-            self._vis = meshcat.Visualizer(zmq_url=self._server.zmq_url)
-        socket = self._vis.window.zmq_socket
-        socket.setsockopt(zmq.RCVTIMEO, _TIMEOUT_MS)
-        socket.setsockopt(zmq.LINGER, 0)
         self.paths: list[str] = []          # every node this viewer created, in order
         self._geoms: list[tuple[int, str]] = []
-        if robot is not None:
-            self._load_robot()
-            self.set_configuration(robot.nominal_configuration())
-        self.set_camera([-1.6, -3.0, 1.7])
+        self._vis = None
+        self._server = start_server()
+        atexit.register(self._server.stop)
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL itself
+                self._vis = meshcat.Visualizer(zmq_url=self._server.zmq_url)
+            socket = self._vis.window.zmq_socket
+            socket.setsockopt(zmq.RCVTIMEO, _TIMEOUT_MS)
+            socket.setsockopt(zmq.LINGER, 0)
+            if robot is not None:
+                self._load_robot()
+                self.set_configuration(robot.nominal_configuration())
+            self.set_camera([-1.6, -3.0, 1.7])
+        except BaseException:
+            self.close()
+            raise
 
     # --- lifecycle ------------------------------------------------------------------------
     @property
@@ -88,7 +94,8 @@ class MeshcatViewer:
 
     def close(self) -> None:
         """Stop this viewer's server (the exported HTML keeps working)."""
-        self._vis.window.zmq_socket.close(linger=0)
+        if self._vis is not None:
+            self._vis.window.zmq_socket.close(linger=0)
         self._server.stop()
         atexit.unregister(self._server.stop)
 

@@ -12,6 +12,7 @@ import os
 import pathlib
 import re
 import shutil
+import signal
 import subprocess
 import tempfile
 
@@ -51,15 +52,18 @@ def find_chromium() -> str | None:
 
 def screenshot(html_path, png_path, size=(800, 600), budget_ms: int = 8000,
                browser: str | None = None, timeout: float = 90.0) -> pathlib.Path:
-    """Render ``html_path`` headless into ``png_path``; RuntimeError with the log if not.
+    """Render the page file ``html_path`` headless into ``png_path``; RuntimeError with
+    the browser's log if that fails.
 
     ``--virtual-time-budget`` lets the page's scripts and animation frames run before the
-    capture, so WebGL has drawn the scene; SwiftShader stands in for a GPU.
+    capture, so WebGL has drawn the scene; SwiftShader stands in for a GPU. Only files:
+    a live viewer gets its scene over a websocket, which virtual time does not wait for.
     """
     browser = browser or find_chromium()
     if browser is None:
         raise RuntimeError("no Chromium/Chrome browser found (apt-get install chromium)")
-    html_path, png_path = pathlib.Path(html_path).resolve(), pathlib.Path(png_path).resolve()
+    target = pathlib.Path(html_path).resolve().as_uri()
+    png_path = pathlib.Path(png_path).resolve()
     png_path.unlink(missing_ok=True)
     with tempfile.TemporaryDirectory(prefix="cfmpfc-chromium-") as profile:
         args = [browser, "--headless", "--no-sandbox", "--disable-gpu",
@@ -69,10 +73,17 @@ def screenshot(html_path, png_path, size=(800, 600), budget_ms: int = 8000,
                 "--disable-default-apps", "--no-default-browser-check", "--mute-audio",
                 f"--user-data-dir={profile}", f"--screenshot={png_path}",
                 f"--window-size={size[0]},{size[1]}", f"--virtual-time-budget={budget_ms}",
-                "--hide-scrollbars", html_path.as_uri()]
-        run = subprocess.run(args, capture_output=True, text=True, timeout=timeout,
-                             stdin=subprocess.DEVNULL)
+                "--hide-scrollbars", target]
+        # own session: on a hang, the browser and its helper processes go together
+        proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True, start_new_session=True)
+        try:
+            _, err = proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            _, err = proc.communicate()
+            err = f"(killed after {timeout:g} s)\n{err}"
     if not png_path.is_file():
         raise RuntimeError(f"{pathlib.Path(browser).name} wrote no screenshot (exit code "
-                           f"{run.returncode}):\n{run.stderr[-3000:]}")
+                           f"{proc.returncode}):\n{err[-3000:]}")
     return png_path

@@ -3,6 +3,7 @@ bad input, and the `cfmpfc viz scene` command."""
 import argparse
 import pathlib
 
+import meshcat
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -69,8 +70,7 @@ def test_scene_paths_and_animation_in_html(scene, cassie):
     assert len(html) > 500_000                               # meshes + inlined JS
     assert "<title>test scene</title>" in html
     assert "MeshCat.Viewer" in html and "<script src" not in html
-    js = (pathlib.Path(__import__("meshcat").__file__).parent
-          / "viewer" / "dist" / "main.min.js").read_text()
+    js = (pathlib.Path(meshcat.__file__).parent / "viewer/dist/main.min.js").read_text()
     assert js[:2000] in html and js[-2000:] in html          # bundled JS inlined whole
     assert page.external_urls(html) == []                   # nothing to fetch: offline
     paths = page.embedded_paths(html)
