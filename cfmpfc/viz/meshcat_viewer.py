@@ -11,7 +11,8 @@ Why it is shaped this way:
 - The meshcat server is :mod:`cfmpfc.viz.meshcat_server`, which listens on 127.0.0.1
   only; no browser is ever opened. ``static_html`` asks that server for the scene and
   returns one self-contained page (meshcat's JS inlined, scene as data: URLs).
-- Scene paths (under meshcat's ``/meshcat`` root): ``<robot>/visuals/<geometry>``,
+- Scene paths (under meshcat's ``/meshcat`` root): ``<robot>/visuals/<geometry>`` (pose)
+  with its ``mesh`` child (scale),
   ``terrain/boxes/box_NNN``, ``terrain/footholds/foothold_NNN``,
   ``plan/footsteps/step_NNN``, ``plan/com_path``. Callers may choose other names.
 """
