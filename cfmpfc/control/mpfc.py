@@ -141,7 +141,7 @@ class MpfcController:
         self.stats["solves"] += 1
         if result is None:
             return self._fallback(t, MpfcStatus.SOLVE_FAILED, "solver found no solution", elapsed)
-        z = result.x
+        z = self.problem.expand(result.x)
         steps = self.problem.footsteps(z)
         out = MpfcOutput(steps[0].copy(), float(z[self.problem.layout.T]),
                          float(z[self.problem.layout.u]), MpfcStatus.SOLVED, False, steps, elapsed)
@@ -187,15 +187,24 @@ def _make_solver(settings: ControllerSettings):
     """A callable ``(problem data, tick) -> result with .ok and .x`` for the chosen solver."""
     name = settings.solver
     if name == "admm":
-        from cfmpfc.sqp import admm as admm_solver
+        from cfmpfc.sqp.admm import Admm, AdmmSettings
 
+        admm = Admm(AdmmSettings(iterations=settings.admm_iterations, rho=settings.admm_rho,
+                                 weights=tuple(settings.admm_weight)))
         W = np.diag(np.sqrt(settings.admm_weight))
 
         def solve_admm(data, tick):
-            def project(group, point):
-                return tick.footholds.project(point, W)
-            return admm_solver.solve(data, project, weights=[W] * len(data.groups),
-                                     rho=settings.admm_rho, iterations=settings.admm_iterations)
+            def project(g, point):
+                # ALIP MPFC leaves footstep heights free in the relaxation (no cost on them),
+                # so the height compared in the projection is the terrain's under the point
+                # (or the stance foot's where there is none), not the relaxed value.
+                q = np.array(point, float)
+                z = tick.footholds.height_at(q[:2])
+                q[2] = z if np.isfinite(z) else tick.p_stance[2]
+                return tick.footholds.project(q, W)
+            admm.setup(data)
+            result = admm.solve(project)
+            return result if result.status is miqp.MiqpStatus.SOLVED else None
         return solve_admm
     solver = miqp.make_miqp_solver(SOLVERS[name])
     if not solver.available():

@@ -279,7 +279,9 @@ class FootholdSet:
 
     def __init__(self, footholds: Iterable[ConvexFoothold] = ()):
         self.footholds: list[ConvexFoothold] = list(footholds)
-        self._edges = None  # stacked edges for vectorised distances, built on first use
+        self._edges = None   # stacked edges for vectorised distances, built on first use
+        self._proj = None    # (weight key, arrays) for vectorised projection
+        self._heights = None  # plane slopes and offsets for vectorised height lookup
         for i, f in enumerate(self.footholds):
             if not isinstance(f, ConvexFoothold):
                 raise ValueError(f"footholds[{i}]: expected ConvexFoothold, got {type(f).__name__}")
@@ -327,17 +329,76 @@ class FootholdSet:
 
     def project(self, q, W=None) -> tuple[np.ndarray, int]:
         """Weighted projection onto the union (eq. 8.9): the point and foothold index."""
+        points, index = self.project_many(np.asarray(q, float)[None, :], W)
+        return points[0], int(index[0])
+
+    def project_many(self, points, W=None) -> tuple[np.ndarray, np.ndarray]:
+        """Project several points at once (one per footstep): ``(P, 3)`` points, ``(P,)`` indices.
+
+        Per foothold and point: the unconstrained minimiser on the foothold's plane if it
+        lies inside, else the best point on its edges (exactly as
+        :meth:`ConvexFoothold.project`); then the foothold with the smallest weighted
+        distance (the first on ties). Everything that depends only on the footholds and
+        ``W`` is computed once and cached, so a query is a handful of array operations.
+        """
         if not self.footholds:
             raise ValueError("footholds: the set is empty, nothing to project onto")
-        WtW = _weight_metric(W)
-        best, best_i, best_val = None, -1, np.inf
-        q = np.asarray(q, float)
-        for i, f in enumerate(self.footholds):
-            p = f.project(q, W)
-            val = (p - q) @ WtW @ (p - q)
-            if val < best_val - 1e-15:
-                best, best_i, best_val = p, i, val
-        return best, best_i
+        Q = np.atleast_2d(np.asarray(points, float))
+        if Q.shape[1] != 3 or not np.all(np.isfinite(Q)):
+            raise ValueError(f"points: expected finite (P, 3) points, got shape {Q.shape}")
+        c = self._projection_cache(_weight_metric(W))
+        # e0 = (-q_x, -q_y, z0 - q_z) per (point, foothold); h = WE e0 is linear in q
+        h = c["h0"][None] - np.einsum("kij,pj->pki", c["WE"], Q)             # (P, k, 2)
+        s_free = -np.einsum("kij,pkj->pki", c["Minv"], h)                      # (P, k, 2)
+        viol = np.einsum("rj,prj->pr", c["rows"], s_free[:, c["row_owner"]]) - c["rhs"]
+        inside = np.maximum.reduceat(viol, c["row_starts"], axis=1) <= 1e-12   # (P, k)
+        he = h[:, c["edge_owner"]]                                            # (P, e, 2)
+        t = np.clip(-(c["aMd"] + np.einsum("pei,ei->pe", he, c["d"])) * c["inv_dMd"], 0.0, 1.0)
+        pts = c["a"] + t[..., None] * c["d"]                                  # (P, e, 2)
+        edge_val = 0.5 * np.einsum("pei,eij,pej->pe", pts, c["Me"], pts) + np.einsum("pei,pei->pe", he, pts)
+        free_val = 0.5 * np.einsum("pki,kij,pkj->pk", s_free, c["M"], s_free) + np.einsum("pki,pki->pk", h, s_free)
+        best_edge = np.minimum.reduceat(edge_val, c["edge_starts"], axis=1)    # (P, k)
+        val = np.where(inside, free_val, best_edge)
+        e0 = np.concatenate([-Q[:, None, :2].repeat(len(self.footholds), 1),
+                             (c["z0"][None] - Q[:, 2:3])[..., None]], axis=2)    # (P, k, 3)
+        total = 2.0 * val + np.einsum("pki,ij,pkj->pk", e0, c["WtW"], e0)
+        idx = np.argmin(total, axis=1)
+        P = np.arange(len(Q))
+        s_sel = s_free[P, idx]
+        out = ~inside[P, idx]
+        if out.any():
+            for p in np.nonzero(out)[0]:
+                lo, hi = c["edge_bounds"][idx[p]]
+                s_sel[p] = pts[p, lo + int(np.argmin(edge_val[p, lo:hi]))]
+        z = c["z0"][idx] + np.einsum("pi,pi->p", c["g"][idx], s_sel)
+        return np.column_stack([s_sel, z]), idx
+
+    def _projection_cache(self, WtW: np.ndarray) -> dict:
+        key = WtW.tobytes()
+        if self._proj is not None and self._proj[0] == key:
+            return self._proj[1]
+        self.distances_xy(np.zeros(2))  # stacks the edges on first use
+        a, d, edge_starts, rows, rhs, row_starts = self._edges
+        n = np.array([f.normal for f in self.footholds])
+        b = np.array([f.offset for f in self.footholds])
+        k = len(self.footholds)
+        g, z0 = -n[:, :2] / n[:, 2:3], b / n[:, 2]
+        E = np.zeros((k, 3, 2))
+        E[:, 0, 0] = E[:, 1, 1] = 1.0
+        E[:, 2, :] = g
+        WE = E.transpose(0, 2, 1) @ WtW                 # (k, 2, 3): h = WE e0
+        M = WE @ E
+        edge_owner = np.repeat(np.arange(k), np.diff(np.append(edge_starts, len(a))))
+        Me = M[edge_owner]
+        Md = np.einsum("eij,ej->ei", Me, d)
+        c = {"WtW": WtW, "g": g, "z0": z0, "WE": WE, "M": M, "Minv": np.linalg.inv(M),
+             "h0": WE[:, :, 2] * z0[:, None], "rows": rows, "rhs": rhs, "row_starts": row_starts,
+             "row_owner": np.repeat(np.arange(k), np.diff(np.append(row_starts, len(rhs)))),
+             "a": a, "d": d, "Me": Me, "edge_owner": edge_owner, "edge_starts": edge_starts,
+             "aMd": np.einsum("ei,ei->e", a, Md), "inv_dMd": 1.0 / np.maximum(np.einsum("ei,ei->e", d, Md), 1e-300),
+             "edge_bounds": list(zip(edge_starts, np.append(edge_starts[1:], len(a))))}
+        self._proj = (key, c)
+        return c
 
     def containing(self, p, tol: float = 1e-6) -> int:
         """Index of the first foothold containing ``p`` (or -1)."""
@@ -348,9 +409,19 @@ class FootholdSet:
 
     def height_at(self, xy, margin: float = 0.0) -> float:
         """Height of the highest foothold under the horizontal point (NaN if none)."""
-        zs = [float(f.height_at(np.asarray(xy, float)[:2])) for f in self.footholds
-              if f.contains_xy(xy, margin)]
-        return max(zs) if zs else float("nan")
+        if not self.footholds:
+            return float("nan")
+        q = np.asarray(xy, float)[:2]
+        self.distances_xy(q)  # stacks the rows on first use
+        _, _, _, rows, rhs, row_starts = self._edges
+        inside = np.maximum.reduceat(rows @ q - rhs, row_starts) <= -margin + 1e-12
+        if not inside.any():
+            return float("nan")
+        if self._heights is None:
+            n = np.array([f.normal for f in self.footholds])
+            self._heights = (-n[:, :2] / n[:, 2:3], np.array([f.offset for f in self.footholds]) / n[:, 2])
+        g, z0 = self._heights
+        return float(np.max((z0 + g @ q)[inside]))
 
     def to_list(self) -> list[dict]:
         return [f.to_dict() for f in self.footholds]

@@ -20,7 +20,10 @@ footstep's regions are given as H-form), CoM soft limits at touchdown and at sta
 start, timing bounds, no crossover, ankle torque limit and the trust region on ``p_1``.
 
 The structure (matrix sparsity, index layout) is built once; :meth:`update` only
-writes numbers for the current tick.
+writes numbers for the current tick. By default the states are eliminated before the
+data reach a solver (``z = S w + s0``; the state block of the equality rows is constant,
+so its inverse is computed once): the solvers then see a small inequality-only QP in the
+footsteps, ``u``, ``T`` and the slacks. :meth:`expand` maps a solution back to ``z``.
 """
 from __future__ import annotations
 
@@ -167,8 +170,9 @@ class MpfcTick:
 class AlipMpfcProblem:
     """Builds the MPFC QP once and refreshes its numbers every tick."""
 
-    def __init__(self, settings: MpfcSettings = MpfcSettings()):
+    def __init__(self, settings: MpfcSettings = MpfcSettings(), condensed: bool = True):
         self.settings = s = settings
+        self.condensed = condensed
         self.layout = L = MpfcLayout(s.horizon)
         self.model = AlipModel(mass=s.mass, height=s.height)
         self.A_s2s, self.B_s2s = self.model.step_to_step(s.t_ss, s.t_ds, s.reset)
@@ -181,6 +185,7 @@ class AlipMpfcProblem:
         self._regions: dict = {}       # foothold -> Region (footholds are immutable)
         self._group_key: tuple | None = None
         self._group_cache: tuple = ()
+        self._prepare_condensing()
         self.lb = np.full(n, -np.inf)
         self.ub = np.full(n, np.inf)
 
@@ -292,9 +297,47 @@ class AlipMpfcProblem:
 
         self._fill_cost(tick, p0, v_des, sigma)
         self._fill_bounds(tick, lo_T, hi_T)
-        return MiqpProblem(H=self.H, f=self.f.copy(), A=self.A.copy(), lA=self.lA.copy(),
-                           uA=self.uA.copy(), lb=self.lb.copy(), ub=self.ub.copy(),
-                           groups=self._groups(tuple(tick.footholds)))
+        groups = self._groups(tuple(tick.footholds))
+        if not self.condensed:
+            return MiqpProblem(H=self.H, f=self.f.copy(), A=self.A.copy(), lA=self.lA.copy(),
+                               uA=self.uA.copy(), lb=self.lb.copy(), ub=self.ub.copy(), groups=groups)
+        return self._condense(groups)
+
+    # -- structured condensing ------------------------------------------------------
+    def _prepare_condensing(self) -> None:
+        """The states are affine in the other variables; the map's state block is constant."""
+        L = self.layout
+        eq = np.concatenate([np.arange(self._rows["initial"].start, self._rows["initial"].stop)]
+                            + [np.arange(self._rows[f"dynamics{k}"].start, self._rows[f"dynamics{k}"].stop)
+                               for k in range(self.settings.horizon)])
+        self._eq_rows = eq
+        self._in_rows = np.setdiff1d(np.arange(len(self.A)), eq)
+        self._ix = np.arange(4 * L.n_states)           # states first in the layout
+        self._iw = np.arange(4 * L.n_states, L.size)    # footsteps, u, T, slacks
+        self._Ex_inv = np.linalg.inv(self.A[np.ix_(eq, self._ix)])  # I on the diagonal blocks
+        self._S = np.zeros((L.size, len(self._iw)))
+        self._S[self._iw, np.arange(len(self._iw))] = 1.0
+
+    def _condense(self, groups) -> MiqpProblem:
+        """Eliminate the states: ``z = S w + s0`` with ``w`` the non-state variables."""
+        eq, ix, iw = self._eq_rows, self._ix, self._iw
+        S = self._S
+        S[ix] = -self._Ex_inv @ self.A[np.ix_(eq, iw)]
+        s0 = np.zeros(self.layout.size)
+        s0[ix] = self._Ex_inv @ self.uA[eq]
+        self._s0 = s0
+        HS = self.H @ S
+        Hr = S.T @ HS
+        fr = S.T @ (self.H @ s0 + self.f)
+        A_in = self.A[self._in_rows]
+        shift = A_in @ s0
+        return MiqpProblem(H=0.5 * (Hr + Hr.T), f=fr, A=A_in @ S, lA=self.lA[self._in_rows] - shift,
+                           uA=self.uA[self._in_rows] - shift, lb=self.lb[iw], ub=self.ub[iw],
+                           groups=groups)
+
+    def expand(self, w: np.ndarray) -> np.ndarray:
+        """The full decision vector from a solution of the last problem returned."""
+        return w if not self.condensed else self._S @ w + self._s0
 
     def _groups(self, footholds: tuple) -> tuple:
         """One group per footstep over the candidate footholds, cached while they repeat."""
@@ -305,8 +348,10 @@ class AlipMpfcProblem:
                     self._regions[f] = Region(f.A, f.c, f.normal[None, :], np.array([f.offset]))
                 regions.append(self._regions[f])
             L = self.layout
-            self._group_cache = tuple(Group(tuple(range(L.p(k).start, L.p(k).stop)), tuple(regions))
-                                      for k in range(1, self.settings.horizon + 1))
+            shift = 4 * L.n_states if self.condensed else 0  # the states are eliminated
+            self._group_cache = tuple(
+                Group(tuple(range(L.p(k).start - shift, L.p(k).stop - shift)), tuple(regions))
+                for k in range(1, self.settings.horizon + 1))
             self._group_key = footholds
         return self._group_cache
 

@@ -106,3 +106,18 @@ def test_set_projection_pruning_and_height():
     assert np.isnan(fs.height_at([100, 100]))
     with pytest.raises(ValueError, match="empty"):
         FootholdSet().project([0, 0, 0])
+
+
+def test_vectorised_queries_match_per_foothold_geometry():
+    rng = np.random.default_rng(7)
+    fs = FootholdSet([_random_foothold(rng, tilt=0.3) for _ in range(9)])
+    W = np.diag(np.sqrt([0.3, 1.0, 0.3]))
+    Q = rng.normal(size=(40, 3)) * [1.5, 1.5, 0.3]
+    P, I = fs.project_many(Q, W)
+    for q, p, i in zip(Q, P, I):
+        vals = [np.sum((W @ (f.project(q, W) - q)) ** 2) for f in fs]
+        assert vals[i] == pytest.approx(min(vals), abs=1e-12)
+        np.testing.assert_allclose(p, fs[i].project(q, W), atol=1e-9)
+        np.testing.assert_allclose(fs.distances_xy(q[:2]), [f.distance_xy(q[:2]) for f in fs], atol=1e-12)
+    with pytest.raises(ValueError, match="points"):
+        fs.project_many(np.full((1, 3), np.nan), W)
