@@ -25,7 +25,7 @@ def _solve(problem, tick):
     solver.setup(data)
     res = solver.solve()
     assert res.x is not None, res.status
-    return data, res
+    return data, res, problem.expand(res.x)
 
 
 def _thesis_cost(problem, tick, z):
@@ -51,10 +51,10 @@ def _thesis_cost(problem, tick, z):
 
 @pytest.mark.parametrize("horizon", [2, 3])
 def test_solution_obeys_alip_dynamics_and_thesis_cost(horizon):
-    problem = AlipMpfcProblem(MpfcSettings(horizon=horizon, regularisation=0.0))
+    problem = AlipMpfcProblem(MpfcSettings(horizon=horizon, regularisation=0.0), condensed=False)
     tick = _tick()
-    data, res = _solve(problem, tick)
-    z, s, L = res.x, problem.settings, problem.layout
+    data, res, z = _solve(problem, tick)
+    s, L = problem.settings, problem.layout
     model = AlipModel(s.mass, s.height)
     A, B = model.step_to_step(s.t_ss, s.t_ds, s.reset)
     T, u = z[L.T], z[L.u]
@@ -87,26 +87,26 @@ def test_fixed_timing_and_trust_region():
     problem = AlipMpfcProblem(MpfcSettings(optimise_timing=False))
     center = np.array([0.3, -0.1, 0.05])
     tick = _tick(trust_center=center, trust_radius=0.05)
-    _, res = _solve(problem, tick)
+    _, res, z = _solve(problem, tick)
     L = problem.layout
-    assert res.x[L.T] == pytest.approx(tick.t_nominal)
-    assert np.all(np.abs(res.x[L.p(1)][:2] - center[:2]) <= 0.05 + 1e-7)
+    assert z[L.T] == pytest.approx(tick.t_nominal)
+    assert np.all(np.abs(z[L.p(1)][:2] - center[:2]) <= 0.05 + 1e-7)
 
 
 def test_soft_limits_engage_only_when_needed():
     problem = AlipMpfcProblem()
     L = problem.layout
-    _, calm = _solve(problem, _tick())
-    assert np.all(calm.x[L.s(0)] < 1e-6)
+    _, _, calm = _solve(problem, _tick())
+    assert np.all(calm[L.s(0)] < 1e-6)
     # a CoM far outside the position limit at touchdown: the slack takes it up, the QP stays feasible
-    _, wild = _solve(problem, _tick(x_c=np.array([0.35, 0.05, -2.0, 40.0])))
-    slack = np.concatenate([wild.x[L.s(k)] for k in range(L.n_states)])
+    _, _, wild = _solve(problem, _tick(x_c=np.array([0.35, 0.05, -2.0, 40.0])))
+    slack = np.concatenate([wild[L.s(k)] for k in range(L.n_states)])
     assert slack.max() > 1e-3
 
 
 def test_gait_cost_option_and_bad_input():
     problem = AlipMpfcProblem(MpfcSettings(cost="gait"))
-    _, res = _solve(problem, _tick())
+    _, res, _ = _solve(problem, _tick())
     assert res.x is not None
     with pytest.raises(ValueError, match="x_c"):
         problem.update(_tick(x_c=np.array([np.nan, 0, 0, 0])))
@@ -120,8 +120,19 @@ def test_gait_cost_option_and_bad_input():
         MpfcSettings(t_ss=0.5)
 
 
+@pytest.mark.parametrize("timing", [True, False])
+def test_condensed_problem_has_the_same_solution(timing):
+    settings = MpfcSettings(optimise_timing=timing)
+    tick = _tick()
+    _, full, z_full = _solve(AlipMpfcProblem(settings, condensed=False), tick)
+    data, red, z_red = _solve(AlipMpfcProblem(settings, condensed=True), tick)
+    assert data.n < len(z_full) and not np.any(data.lA == data.uA) or not timing
+    np.testing.assert_allclose(z_red, z_full, atol=1e-6)
+    np.testing.assert_array_equal(red.assignment, full.assignment)
+
+
 def test_only_numbers_change_between_ticks():
-    problem = AlipMpfcProblem()
+    problem = AlipMpfcProblem(condensed=False)
     a = problem.update(_tick())
     b = problem.update(_tick(x_c=np.array([0.0, -0.05, 3.0, 6.0]), stance=Stance.RIGHT,
                              p_stance=np.array([0.2, -0.08, 0.0])))
