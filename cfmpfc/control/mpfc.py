@@ -154,7 +154,7 @@ class MpfcController:
         except ValueError:
             return None, 0.0
         if self.record_problems:
-            self.recorded.append(data)
+            self.recorded.append((data, tick))
         start = time.perf_counter()
         try:
             result = self._solver(data, tick)
