@@ -28,8 +28,9 @@ class DecompositionSettings:
 
     concavity: float = 0.25        # m, ACD concavity limit d
     min_area: float = 0.05         # m^2
-    simplify_px: float = 0.7       # Douglas-Peucker tolerance on the outlines, cells
-    max_vertices: int = 10         # per foothold (fewer MPFC constraints)
+    simplify_px: float = 1.0       # Douglas-Peucker tolerance on the outlines, cells
+    whittle_px: float = 0.5        # vertices this close to the hull need no cut, cells
+    max_vertices: int = 8          # per foothold (fewer MPFC constraints)
     min_safe_fraction: float = 0.99
     max_footholds: int = 40
 
@@ -37,6 +38,7 @@ class DecompositionSettings:
         checks = {"concavity": np.isfinite(self.concavity) and self.concavity > 0,
                   "min_area": np.isfinite(self.min_area) and self.min_area >= 0,
                   "simplify_px": np.isfinite(self.simplify_px) and 0 <= self.simplify_px <= 5,
+                  "whittle_px": np.isfinite(self.whittle_px) and 0 <= self.whittle_px <= 5,
                   "max_vertices": isinstance(self.max_vertices, int) and self.max_vertices >= 3,
                   "min_safe_fraction": 0 <= self.min_safe_fraction <= 1,
                   "max_footholds": isinstance(self.max_footholds, int) and self.max_footholds >= 1}
@@ -89,28 +91,62 @@ def outlines(mask: np.ndarray, origin, resolution: float, simplify_px: float,
 
 
 def covered_cells(poly: np.ndarray, origin, shape, resolution: float):
-    """Index arrays of the cells whose centres lie in a convex polygon."""
+    """Index arrays of the cells whose centres lie in a convex polygon (exact test)."""
     ij = poly / resolution - np.asarray(origin, float)
     lo = np.maximum(np.floor(ij.min(axis=0)).astype(int), 0)
     hi = np.minimum(np.ceil(ij.max(axis=0)).astype(int) + 1, np.asarray(shape))
     if np.any(hi <= lo):
         return np.zeros(0, int), np.zeros(0, int)
-    I, J = np.meshgrid(np.arange(lo[0], hi[0]), np.arange(lo[1], hi[1]), indexing="ij")
-    I, J = I.ravel(), J.ravel()
-    N, c = edge_normals(poly)
-    pts = np.column_stack([(origin[0] + I) * resolution, (origin[1] + J) * resolution])
-    inside = np.all(pts @ N.T <= c + 1e-9, axis=1)
-    return I[inside], J[inside]
+    N, c = edge_normals(ij)  # in index units: same normals, offsets in cells
+    rows = np.arange(lo[0], hi[0], dtype=float)
+    cols = np.arange(lo[1], hi[1], dtype=float)
+    inside = np.ones((len(rows), len(cols)), bool)
+    for (n0, n1), ck in zip(N, c):
+        inside &= np.add.outer(n0 * rows, n1 * cols) <= ck + 1e-9
+    I, J = np.nonzero(inside)
+    return I + lo[0], J + lo[1]
+
+
+def _mostly_safe(poly, mask, origin, resolution: float, fraction: float) -> bool:
+    """Rasterised check (OpenCV, boundary cells included: stricter than cell centres)."""
+    ij = poly / resolution - np.asarray(origin, float)
+    lo = np.maximum(np.floor(ij.min(axis=0)).astype(int) - 1, 0)
+    hi = np.minimum(np.ceil(ij.max(axis=0)).astype(int) + 2, np.asarray(mask.shape))
+    if np.any(hi <= lo):
+        return False
+    canvas = np.zeros((hi[0] - lo[0], hi[1] - lo[1]), np.uint8)
+    pts = np.round((ij - lo)[:, ::-1] * 256).astype(np.int32)  # (col, row), 8 fraction bits
+    cv2.fillConvexPoly(canvas, pts, 1, lineType=cv2.LINE_8, shift=8)
+    n = int(np.count_nonzero(canvas))
+    if n == 0:
+        return False
+    safe = int(np.count_nonzero(canvas & mask[lo[0]:hi[0], lo[1]:hi[1]]))
+    return safe >= fraction * n
 
 
 def _shrink(poly: np.ndarray, by: float) -> np.ndarray:
+    """Move every edge of a convex CCW polygon inwards by ``by`` (vectorised)."""
     N, c = edge_normals(poly)
-    P = poly
-    for n, ck in zip(N, c):
-        P = clip(P, n, ck - by)
-        if len(P) < 3:
-            break
-    return P
+    if len(N) != len(poly):
+        return np.zeros((0, 2))
+    c = c - by
+    Np, cp = np.concatenate((N[-1:], N[:-1])), np.concatenate((c[-1:], c[:-1]))
+    det = Np[:, 0] * N[:, 1] - Np[:, 1] * N[:, 0]
+    if np.any(np.abs(det) < 1e-12):
+        return np.zeros((0, 2))
+    x = (cp * N[:, 1] - c * Np[:, 1]) / det
+    y = (Np[:, 0] * c - N[:, 0] * cp) / det
+    out = np.column_stack([x, y])
+    e_old = np.concatenate((poly[1:], poly[:1])) - poly
+    e_new = np.concatenate((out[1:], out[:1])) - out
+    if np.any(np.einsum("ij,ij->i", e_old, e_new) <= 0):  # an edge vanished
+        P = poly
+        for n, ck in zip(N, c):
+            P = clip(P, n, ck)
+            if len(P) < 3:
+                return np.zeros((0, 2))
+        return P
+    return out
 
 
 def convex_pieces(mask: np.ndarray, origin, resolution: float,
@@ -123,13 +159,12 @@ def convex_pieces(mask: np.ndarray, origin, resolution: float,
         for part in acd(poly, s.concavity):
             if abs(signed_area(part)) < s.min_area:
                 continue
-            P = whittle(part)
+            P = whittle(part, tol=s.whittle_px * resolution)
             if len(P) < 3:
                 continue
             P = reduce_vertices(P, s.max_vertices)
-            for _ in range(4):  # check the inner approximation on the grid
-                I, J = covered_cells(P, origin, mask.shape, resolution)
-                if len(I) and np.count_nonzero(mask[I, J]) >= s.min_safe_fraction * len(I):
+            for _ in range(6):  # check the inner approximation on the grid
+                if _mostly_safe(P, mask, origin, resolution, s.min_safe_fraction):
                     break
                 P = _shrink(P, 0.5 * resolution)
                 if len(P) < 3:

@@ -4,10 +4,10 @@ The map is a grid of heights with variances, centred on the robot and moved in w
 cells as the robot walks, so nothing is ever resampled. Each point cloud updates every
 cell it hits with the one-dimensional Kalman filter of eq. 4.31. Several points in one
 cell are fused at once with their information-weighted mean, which equals fusing them
-one after another. Following Fankhauser et al., a point far above the estimate
-(Mahalanobis distance over a threshold) replaces it, a point far below only inflates
-the variance (geometrically here, so a cell seen through vanishes within a few frames
-instead of seconds), so obstacles appear at once and their traces fade quickly. The stance
+one after another. Following Fankhauser et al., a point far from the estimate
+(Mahalanobis distance over a threshold) is not fused but inflates the cell's variance,
+so a new obstacle, or ground that was hidden, takes over a cell after a few frames,
+while things that only pass through (a box in mid-air) leave little trace. The stance
 foot corrects state-estimate z drift before each cloud (section 7.1.2).
 """
 from __future__ import annotations
@@ -33,14 +33,13 @@ class MappingSettings:
     length: float = 2.5            # m, side of the square map
     resolution: float = 0.025      # m per cell
     noise_base: float = 0.002      # m, range noise model sigma = base + quad * range^2
-    noise_quadratic: float = 0.0015  # 1/m
+    noise_quadratic: float = 0.005   # 1/m (D455: about 2 % of range at 4 m)
     min_variance: float = 1e-6     # m^2, floor of a cell's variance
     max_variance: float = 0.05     # m^2, cells beyond this are unknown again
     motion_variance: float = 4e-5  # m^2 of variance growth per metre walked
     time_variance: float = 1e-6    # m^2 of variance growth per second
     mahalanobis_threshold: float = 3.0
-    multi_height_variance: float = 4e-4  # m^2 added by a point far below the estimate...
-    multi_height_factor: float = 3.0     # ...after multiplying the variance by this
+    multi_height_variance: float = 2e-4  # m^2 added per point far from the estimate
     max_drift_step: float = 0.05   # m, larger corrections are refused (foot not on the map)
     drift_window_px: int = 4       # median window around the stance contact (7.1.2)
     max_points: int = 200_000      # larger clouds are subsampled (deterministically)
@@ -54,8 +53,7 @@ class MappingSettings:
             "noise_base": nonneg, "noise_quadratic": nonneg, "min_variance": pos,
             "max_variance": lambda v: pos(v) and v > self.min_variance,
             "motion_variance": nonneg, "time_variance": nonneg,
-            "mahalanobis_threshold": pos, "multi_height_variance": nonneg,
-            "multi_height_factor": lambda v: np.isfinite(v) and v >= 1, "max_drift_step": pos,
+            "mahalanobis_threshold": pos, "multi_height_variance": nonneg, "max_drift_step": pos,
             "drift_window_px": lambda v: isinstance(v, int) and v >= 1,
             "max_points": lambda v: isinstance(v, int) and v >= 1, "max_range": pos})
         if self.noise_base == 0 and self.noise_quadratic == 0:
@@ -73,7 +71,7 @@ class MappingSettings:
     @classmethod
     def hardware(cls, **kw) -> "MappingSettings":
         """3 m at 3 cm (table B.4), with a noisier sensor."""
-        base = dict(length=3.0, resolution=0.03, noise_base=0.004, noise_quadratic=0.003)
+        base = dict(length=3.0, resolution=0.03, noise_base=0.004, noise_quadratic=0.008)
         base.update(kw)
         return cls(**base)
 
@@ -185,33 +183,25 @@ class ElevationMap:
         n = self.height.size
         h = self.height.reshape(-1)
         v = self.variance.reshape(-1)
-        known = np.isfinite(h[flat])
-        maha = np.where(known, np.abs(z - np.nan_to_num(h[flat])) / np.sqrt(np.where(known, v[flat], 1.0)), 0.0)
-        above = known & (maha > s.mahalanobis_threshold) & (z > np.nan_to_num(h[flat]))
-        below = known & (maha > s.mahalanobis_threshold) & ~above
-        inlier = ~(above | below)
-
-        def aggregate(sel):
-            w = np.bincount(flat[sel], 1.0 / var_p[sel], minlength=n)
-            wz = np.bincount(flat[sel], z[sel] / var_p[sel], minlength=n)
-            hit = w > 0
-            return hit, np.divide(wz, w, out=np.zeros(n), where=hit), np.divide(1.0, w, out=np.full(n, np.inf), where=hit)
-
-        hit_up, z_up, var_up = aggregate(above)
-        hit_in, z_in, var_in = aggregate(inlier)
-        n_below = np.bincount(flat[below], minlength=n)
-        # new cells and inliers: eq. 4.31 (unknown cells take the measurement)
-        new = hit_in & ~np.isfinite(h)
-        h[new], v[new] = z_in[new], var_in[new]
-        fuse = hit_in & ~new & ~hit_up
-        hf, vf, zm, vm = h[fuse], v[fuse], z_in[fuse], var_in[fuse]
-        h[fuse] = (vm * hf + vf * zm) / (vm + vf)
-        v[fuse] = np.maximum(vm * vf / (vm + vf), s.min_variance)
-        # something appeared above the estimate: it takes the cell
-        h[hit_up], v[hit_up] = z_up[hit_up], var_up[hit_up]
-        # the surface seems to have gone down: doubt the estimate
-        down = (n_below > 0) & ~hit_up & ~hit_in
-        v[down] = v[down] * s.multi_height_factor + s.multi_height_variance
+        hp = h[flat]
+        known = np.isfinite(hp)
+        maha = np.abs(z - np.where(known, hp, z)) / np.sqrt(np.where(known, v[flat], 1.0))
+        outlier = known & (maha > s.mahalanobis_threshold)
+        inlier = ~outlier
+        w = np.bincount(flat[inlier], 1.0 / var_p[inlier], minlength=n)
+        wz = np.bincount(flat[inlier], z[inlier] / var_p[inlier], minlength=n)
+        hit = w > 0
+        zm = np.divide(wz, w, out=np.zeros(n), where=hit)
+        vm = np.divide(1.0, w, out=np.full(n, np.inf), where=hit)
+        # unknown cells take the measurement; known ones follow eq. 4.31
+        new = hit & ~np.isfinite(h)
+        h[new], v[new] = zm[new], vm[new]
+        fuse = hit & ~new
+        hf, vf, zf, vmf = h[fuse], v[fuse], zm[fuse], vm[fuse]
+        h[fuse] = (vmf * hf + vf * zf) / (vmf + vf)
+        v[fuse] = np.maximum(vmf * vf / (vmf + vf), s.min_variance)
+        # points at another height than the estimate: doubt it, each point a little
+        v += s.multi_height_variance * np.bincount(flat[outlier], minlength=n)
         self._forget()
 
     def snapshot(self) -> tuple[np.ndarray, tuple[int, int]]:

@@ -74,15 +74,18 @@ class Pipeline:
         if min(e.shape) < MIN_CELLS:
             return self._fail("map_too_small")
         timings = {}
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         filled = inpaint(e, self.inpainting)
         t1 = time.perf_counter()
         timings["inpaint"] = t1 - t0
         if filled is None:
             return self._fail("no_data", timings)
+        c1 = time.thread_time()
         seg = self.segmenter.segment(filled, resolution, origin)
         t2 = time.perf_counter()
         timings["segment"] = t2 - t1
+        timings["segment_cpu"] = time.thread_time() - c1
         pieces, footholds = [], FootholdSet()
         if self.decompose:
             pieces = convex_pieces(seg.mask, origin, resolution, self.decomposition)
@@ -91,5 +94,6 @@ class Pipeline:
             t4 = time.perf_counter()
             timings["decompose"], timings["plane_fit"] = t3 - t2, t4 - t3
         timings["total"] = time.perf_counter() - t0
+        timings["total_cpu"] = time.thread_time() - c0  # immune to other processes' load
         self._last = footholds
         return PerceptionResult("ok", footholds, seg.mask, seg.height, origin, timings, pieces)

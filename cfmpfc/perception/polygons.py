@@ -80,14 +80,15 @@ def clip(poly: np.ndarray, a: np.ndarray, b: float) -> np.ndarray:
 
 
 # -- whittling (algorithms 1 and 2) -------------------------------------------------------
-def make_cut(vertices: np.ndarray, i: int, a0: np.ndarray, tol: float = 1e-3,
+def make_cut(vertices: np.ndarray, i: int, a0: np.ndarray, tol: float = 5e-3,
              step: float = 0.3, beta: float = 0.5, max_iter: int = 100) -> np.ndarray:
     """Unit ``a`` minimising ``sum_j max(a'(v_j - v_i), 0)^2`` (eq. 6.4, algorithm 2).
 
     Rotates ``a`` on the unit circle against the tangential gradient with a
-    backtracking line search; the first trial angle is ``step`` at the start and twice
-    the last accepted angle after that. Stops when the tangential part of the gradient
-    is below ``tol`` times its norm (an angle error of about ``tol`` radians).
+    backtracking line search. The trial rotation is the Newton step along the circle
+    when the curvature there is positive (the cost is piecewise quadratic, so this
+    lands on the optimum in a few steps), else ``step`` as in algorithm 2. Stops when
+    the tangential part of the gradient is below ``tol`` times its norm.
     """
     d = np.delete(vertices, i, axis=0) - vertices[i]
     dx, dy = d[:, 0].copy(), d[:, 1].copy()
@@ -97,16 +98,22 @@ def make_cut(vertices: np.ndarray, i: int, a0: np.ndarray, tol: float = 1e-3,
         np.maximum(h, 0.0, out=h)
         return float(h @ h), h
 
-    norm = math.hypot(a0[0], a0[1])
-    xc, xs = a0[0] / norm, a0[1] / norm
+    # initial guess: the closest face's normal, improved by one vectorised sweep of
+    # angles around it (cheap, and it leaves the solver only the last digits)
+    base = math.atan2(a0[1], a0[0])
+    ang = base + np.linspace(-0.5 * np.pi, 0.5 * np.pi, 33)
+    H = np.maximum(np.outer(np.cos(ang), dx) + np.outer(np.sin(ang), dy), 0.0)
+    best = float(ang[int(np.argmin(np.einsum("ij,ij->i", H, H)))])
+    xc, xs = math.cos(best), math.sin(best)
     fx, h = f(xc, xs)
-    trial = step
     for _ in range(max_iter):
         gx, gy = 2.0 * float(h @ dx), 2.0 * float(h @ dy)
         theta = gx * xs - gy * xc  # (grad f - x <grad f, x>) x x, as a scalar
         if abs(theta) <= tol * max(math.hypot(gx, gy), 1e-300):
             break
-        angle = math.copysign(trial, theta)
+        tang = dy * xc - dx * xs  # d . x_perp
+        curv = 2.0 * (float(tang[h > 0] @ tang[h > 0]) - fx)
+        angle = math.copysign(step, theta) if curv <= 0 else max(-step, min(step, theta / curv))
         while True:
             ca, sa = math.cos(angle), math.sin(angle)
             yc, ys = ca * xc - sa * xs, sa * xc + ca * xs
@@ -119,27 +126,33 @@ def make_cut(vertices: np.ndarray, i: int, a0: np.ndarray, tol: float = 1e-3,
         if fy > fx:
             break
         xc, xs, fx, h = yc, ys, fy, hy
-        trial = min(step, 2.0 * abs(angle))
     return np.array([xc, xs])
 
 
 def whittle(vertices: np.ndarray, tol: float = 1e-9) -> np.ndarray:
-    """Convex polygon inside the hull of ``vertices`` with no vertex in its interior."""
+    """Convex polygon inside the hull of ``vertices`` with no vertex in its interior.
+
+    A vertex less than ``tol`` inside the boundary counts as on it: with outlines
+    simplified to about a cell, cutting for shallower notches only costs time.
+    """
     V = np.asarray(vertices, float)
     P = V[convex_hull_indices(V)]
     if len(P) < 3:
         return np.zeros((0, 2))
     N, c = edge_normals(P)
-    depth = np.min(c[None, :] - V @ N.T, axis=1)  # distance to the hull boundary
+    slack = c[None, :] - V @ N.T  # distance of every vertex to every face of P
+    depth = slack.min(axis=1)
+    inside = depth > tol
     for i in np.argsort(-depth, kind="stable"):
-        slack = c - N @ V[i]
-        if np.min(slack) <= tol:
+        if not inside[i]:
             continue  # on or outside the boundary of P
-        a = make_cut(V, int(i), N[int(np.argmin(slack))])
+        a = make_cut(V, int(i), N[int(np.argmin(slack[i]))])
         P = clip(P, a, float(a @ V[i]))
         if len(P) < 3:
             return np.zeros((0, 2))
         N, c = edge_normals(P)
+        slack = c[None, :] - V @ N.T
+        inside = slack.min(axis=1) > tol
     return P
 
 

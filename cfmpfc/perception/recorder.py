@@ -3,7 +3,8 @@
 The recorder walks the simulated camera through a MuJoCo scene built from
 ``cfmpfc.terrain`` (or a height field), mapping as it goes with the state estimate the
 robot would have: forward motion, pelvis bobbing, sway, roll/pitch oscillation, impact
-jitter at every touchdown and a slow z drift of the estimate, which the stance-foot drift
+jitter at every touchdown (which also throws the attitude and height estimate off for a
+tenth of a second) and a slow z drift of the estimate, which the stance-foot drift
 correction removes. It stores the raw fused maps (NaN = unknown) so benchmarks replay
 identical data. Files are ``.npz`` with heights as int16 millimetres (ample for the
 2.5 cm grid and a few mm of sensor noise), so a sequence takes about a megabyte.
@@ -154,10 +155,12 @@ class Gait:
         stance = self.foot(k, ground)
         nxt = self.foot(k + 1, ground)
         phase = (t - k * T) / T
-        if k not in self._jitter:
-            self._jitter[k] = self.rng.normal(0.0, [0.004, np.radians(0.6), np.radians(0.6)])
+        if k not in self._jitter:  # the impact shakes the robot and fools the estimator
+            self._jitter[k] = (self.rng.normal(0.0, [0.004, np.radians(0.6), np.radians(0.6)]),
+                               self.rng.normal(0.0, [0.004, np.radians(0.8), np.radians(0.8)]))
         decay = np.exp(-(t - k * T) / 0.03)
-        jz, jr, jp = self._jitter[k] * decay
+        jz, jr, jp = self._jitter[k][0] * decay
+        ez, er, ep = self._jitter[k][1] * np.exp(-(t - k * T) / 0.1)
         z = max(stance[2], nxt[2] - 0.05) + self.height + 0.015 * np.cos(2 * np.pi * phase) + jz
         y = 0.03 * np.sin(np.pi * t / T)
         roll = 0.025 * np.sin(np.pi * t / T) + jr
@@ -167,11 +170,12 @@ class Gait:
         self._last_t = t
         drift = self.drift_rate * t + self._drift_walk
         true = (roll, pitch, yaw, np.array([self.x(t), y, z]))
-        est_xyz = true[3] + np.array([0.0, 0.0, drift])
+        est_xyz = true[3] + np.array([0.0, 0.0, drift + ez])
+        est_att = (roll + er, pitch + ep, yaw)
         prev = self.foot(k - 1, ground)
         swing = prev + (nxt - prev) * phase
         swing[2] += 0.1 * np.sin(np.pi * phase)
-        return true, est_xyz, stance + np.array([0.0, 0.0, drift]), (stance, swing), drift
+        return true, (est_att, est_xyz), stance + np.array([0.0, 0.0, drift]), (stance, swing), drift
 
 
 def record(name: str, spec: SceneSpec, duration: float = 5.0, rate: float = 30.0, seed: int = 0,
@@ -201,21 +205,22 @@ def record(name: str, spec: SceneSpec, duration: float = 5.0, rate: float = 30.0
                 spawn[k] = f
         if spec.obstacles:
             scene.step(dt)
-        true, est_xyz, stance_est, feet, drift = gait.pose(t, ground)
+        true, (est_att, est_xyz), stance_est, feet, drift = gait.pose(t, ground)
         roll, pitch, yaw, xyz = true
         legs = [0.5 * (xyz + np.array([0.0, s * 0.1, -0.05]) + foot) for s, foot in zip((-1, 1), feet)]
         scene.set_legs(legs)
         R = camera_rotation(roll, pitch, yaw, 60.0)
         mount = xyz + np.array([0.05, 0.0, 0.05])
         points = cam.capture(R, mount)
-        # the estimate: same attitude, z off by the drift
+        # the estimate: attitude and height off after impacts, z drifting
+        R_est = camera_rotation(*est_att, 60.0)
         crop = [(c + np.array([0.0, 0.0, drift]), half, np.eye(3)) for c in legs]
         emap.move_to(est_xyz[:2])
         moved = 0.0 if prev_xy is None else float(np.linalg.norm(est_xyz[:2] - prev_xy))
         prev_xy = est_xyz[:2]
         emap.predict(dt, moved)
         emap.correct_drift(stance_est)
-        emap.integrate(points, R, mount + np.array([0.0, 0.0, drift]), crop_boxes=crop)
+        emap.integrate(points, R_est, est_xyz + np.array([0.05, 0.0, 0.05]), crop_boxes=crop)
         h, o = emap.snapshot()
         heights.append(h.astype(np.float32))
         origins.append(o)
@@ -248,11 +253,13 @@ def _drop(scene, k: int, x: float, rng: np.random.Generator) -> None:
     d.qvel[v + 3:v + 6] = rng.uniform(-3.0, 3.0, 3)
 
 
-def record_all(folder: str | Path, names=None, seed: int = 0, duration: float = 5.0) -> dict[str, Path]:
+def record_all(folder: str | Path, names=None, seed: int = 0) -> dict[str, Path]:
+    """Record the named scenes (default all): 4 s of terrain, 5 s with obstacles."""
     specs = scene_specs(seed)
     out = {}
     for name in names or specs:
         path = Path(folder) / f"{name}.npz"
+        duration = 5.0 if specs[name].obstacles else 4.0
         record(name, specs[name], duration=duration, seed=seed).save(path)
         out[name] = path
     return out

@@ -5,13 +5,16 @@ geoms, an optional ground plane under everything, an optional height field (undu
 ground), mocap "legs" that the camera sees and the map must crop, and free-floating
 boxes (the moving obstacles of table 6.2). ``DepthSensor`` casts a pinhole pattern
 shaped like a RealSense D455 after decimation (87 x 58 deg, 848 x 480 / 8) from a pose,
-adds range noise growing with the square of the range and random dropouts, and returns
+adds range noise growing with the square of the range (white, plus a smooth per-frame
+field as stereo matching produces), random dropouts and "flying pixels" (stereo depth
+mixes foreground and background at depth edges), and returns
 the points in the camera frame (x right, y down, z along the optical axis).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import cv2
 import mujoco
 import numpy as np
 
@@ -29,8 +32,12 @@ class SensorSettings:
     min_range: float = 0.3
     max_range: float = 6.0
     noise_base: float = 0.002     # m, sigma = base + quad * range^2
-    noise_quadratic: float = 0.0015
+    noise_quadratic: float = 0.003  # white part; D455: about 2 % of range at 4 m in all
+    noise_correlated: float = 0.003  # 1/m, smooth per-frame error of stereo matching
+    correlation_px: int = 10      # size of its blobs in pixels
     dropout: float = 0.02         # probability that a pixel returns nothing
+    flying_pixels: float = 0.3    # probability that a pixel on a depth edge mixes both sides
+    edge_jump: float = 0.08       # m, range difference between neighbours that makes an edge
 
     def __post_init__(self):
         checks = {"hfov_deg": 0 < self.hfov_deg < 179, "vfov_deg": 0 < self.vfov_deg < 179,
@@ -39,7 +46,10 @@ class SensorSettings:
                   "min_range": self.min_range >= 0,
                   "max_range": self.max_range > self.min_range,
                   "noise_base": self.noise_base >= 0, "noise_quadratic": self.noise_quadratic >= 0,
-                  "dropout": 0 <= self.dropout < 1}
+                  "noise_correlated": self.noise_correlated >= 0,
+                  "correlation_px": isinstance(self.correlation_px, int) and self.correlation_px >= 1,
+                  "dropout": 0 <= self.dropout < 1, "flying_pixels": 0 <= self.flying_pixels <= 1,
+                  "edge_jump": self.edge_jump > 0}
         for name, ok in checks.items():
             if not ok:
                 raise ValueError(f"{name}: invalid value {getattr(self, name)!r}")
@@ -178,11 +188,38 @@ class DepthSensor:
         mujoco.mj_multiRay(self.scene.model, self.scene.data, np.asarray(translation, float), vec,
                            None, 1, -1, self._gid, self._dist, None, len(self._dirs), s.max_range)
         d = self._dist.copy()
+        if s.noise_correlated > 0:
+            d = np.where(d > 0, d + self._smooth_field() * s.noise_correlated * d ** 2, d)
+        if s.flying_pixels > 0:
+            d = self._fly(d)
         hit = (d >= s.min_range) & (d <= s.max_range)
         hit &= self.rng.random(len(d)) >= s.dropout
         d = d[hit]
         d = d + self.rng.normal(size=len(d)) * (s.noise_base + s.noise_quadratic * d ** 2)
         return self._dirs[hit] * d[:, None]
+
+    def _smooth_field(self) -> np.ndarray:
+        """Unit-variance noise, correlated over ``correlation_px`` pixels."""
+        s = self.settings
+        coarse = self.rng.normal(size=(max(2, s.height // s.correlation_px + 2),
+                                       max(2, s.width // s.correlation_px + 2))).astype(np.float32)
+        return cv2.resize(coarse, (s.width, s.height), interpolation=cv2.INTER_CUBIC).ravel()
+
+    def _fly(self, d: np.ndarray) -> np.ndarray:
+        """Pixels next to a depth jump take a random mix of the two depths."""
+        s = self.settings
+        img = d.reshape(s.height, s.width)
+        out = img.copy()
+        for axis in (0, 1):
+            a = img.take(np.arange(img.shape[axis] - 1), axis=axis)
+            b = img.take(np.arange(1, img.shape[axis]), axis=axis)
+            edge = (a > 0) & (b > 0) & (np.abs(a - b) > s.edge_jump)
+            edge &= self.rng.random(edge.shape) < s.flying_pixels
+            w = self.rng.random(edge.shape)
+            mix = w * a + (1 - w) * b
+            target = out[:-1, :] if axis == 0 else out[:, :-1]
+            target[edge] = mix[edge]
+        return out.ravel()
 
 
 def camera_rotation(roll: float, pitch: float, yaw: float, tilt_deg: float) -> np.ndarray:
