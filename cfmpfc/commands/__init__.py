@@ -18,7 +18,9 @@ import pathlib
 import sys
 
 
-def register_group(sub, name: str, help_text: str, members: dict[str, str]) -> None:
+def register_group(sub, name: str, help_text: str, members: dict[str, str],
+                   default: str | None = None) -> None:
+    """``default``: the member run with its default arguments when no WHAT is given."""
     group = sub.add_parser(name, help=help_text)
     inner = group.add_subparsers(dest=f"{name}_command", metavar="WHAT")
     group.set_defaults(func=lambda _a, g=group: (g.print_help(), 2)[1])
@@ -36,6 +38,8 @@ def register_group(sub, name: str, help_text: str, members: dict[str, str]) -> N
                              formatter_class=argparse.RawDescriptionHelpFormatter)
         module.add_arguments(p)
         p.set_defaults(func=module.main)
+        if sub_name == default:
+            group.set_defaults(func=lambda _a, p=p, m=module: m.main(p.parse_args([])))
 
 
 def _unavailable(exc: Exception) -> int:

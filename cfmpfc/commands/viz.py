@@ -1,4 +1,4 @@
-"""`cfmpfc viz WHAT`: meshcat scenes (served on 127.0.0.1) and self-contained HTML."""
+"""`cfmpfc viz [WHAT]`: meshcat scenes (served on 127.0.0.1) and self-contained HTML; `scene` by default."""
 from cfmpfc.commands import register_group
 
 MEMBERS = {
@@ -9,4 +9,4 @@ MEMBERS = {
 
 
 def register(sub) -> None:
-    register_group(sub, "viz", __doc__.split(":", 1)[1].strip(), MEMBERS)
+    register_group(sub, "viz", __doc__.split(":", 1)[1].strip(), MEMBERS, default="scene")
