@@ -23,7 +23,9 @@ from typing import Callable
 
 import numpy as np
 
-from cfmpfc.sqp.miqp import MiqpProblem, MiqpStatus, ReducedMiqp, _check, _daqp_solve
+from cfmpfc.sqp import bnb
+from cfmpfc.sqp.bnb import ReducedMiqp, SetupCache
+from cfmpfc.sqp.miqp import MiqpProblem, MiqpStatus, _check
 from cfmpfc.sqp.qp import QpStatus, daqp_status
 
 Projector = Callable[[int, np.ndarray], tuple]
@@ -60,27 +62,42 @@ class AdmmResult:
     message: str = ""
 
 
-def region_projector(problem: MiqpProblem, weights=(0.3, 1.0, 0.3)) -> Projector:
+def _projection_data(regions, D):
+    """Per region: rows, rhs, lower bounds, senses, single-row bound weights, #plane rows."""
+    regs = []
+    for r in regions:
+        A = np.vstack([r.A, r.Aeq])
+        lo = np.concatenate([np.full(r.A.shape[0], -1e30), r.beq])
+        se = np.r_[np.zeros(r.A.shape[0], np.int32), np.full(r.Aeq.shape[0], 5, np.int32)]
+        inv = 1.0 / np.maximum(A ** 2 @ (1.0 / D), 1e-300)  # single-row bound: viol^2 / a'D^-1 a
+        regs.append((A, np.concatenate([r.b, r.beq]), lo, se, inv, r.Aeq.shape[0]))
+    return regs
+
+
+def region_projector(problem: MiqpProblem, weights=(0.3, 1.0, 0.3), cache: dict | None = None) -> Projector:
     """Exact weighted projection onto the union of each group's regions (generic default).
 
     Regions are tried in order of a cheap lower bound on their weighted distance (largest
-    single-row violation), stopping once the bound exceeds the best distance found."""
+    single-row violation), stopping once the bound exceeds the best distance found.
+    ``cache`` (a dict kept by the caller) reuses the per-region data of a regions tuple seen
+    before (keyed on its identity and the weights; regions are immutable)."""
     import daqp
     D = np.asarray(weights, float)
-    cache = {}
+    dkey = tuple(D.tolist())
+    per_group = {}
     for g, grp in enumerate(problem.groups):
-        regs = []
-        for r in grp.regions:
-            A = np.vstack([r.A, r.Aeq])
-            lo = np.concatenate([np.full(r.A.shape[0], -1e30), r.beq])
-            se = np.r_[np.zeros(r.A.shape[0], np.int32), np.full(r.Aeq.shape[0], 5, np.int32)]
-            inv = 1.0 / np.maximum(A ** 2 @ (1.0 / D), 1e-300)  # single-row bound: viol^2 / a'D^-1 a
-            regs.append((A, np.concatenate([r.b, r.beq]), lo, se, inv, r.Aeq.shape[0]))
-        cache[g] = regs
+        hit = cache.get((id(grp.regions), dkey)) if cache is not None else None
+        if hit is None or hit[0] is not grp.regions:
+            hit = (grp.regions, _projection_data(grp.regions, D))
+            if cache is not None:
+                if len(cache) >= 64:
+                    cache.clear()
+                cache[(id(grp.regions), dkey)] = hit
+        per_group[g] = hit[1]
     H = np.diag(D)
 
     def project(g: int, p: np.ndarray):
-        regs = cache[g]
+        regs = per_group[g]
         lbs = []
         for A, b, lo, se, inv, ne in regs:
             if A.shape[0] == 0:
@@ -114,6 +131,7 @@ class Admm:
 
     def __init__(self, settings: AdmmSettings | None = None):
         self.settings = settings or AdmmSettings()
+        self._cache, self._proj_cache = SetupCache(), {}
 
     def setup(self, problem: MiqpProblem, weights=None) -> None:
         """``weights``: optional (G, d) array overriding the settings' diagonal per group."""
@@ -122,23 +140,35 @@ class Admm:
         self._bad = _check(problem)
         s = self.settings
         if self._bad is None:
-            red = ReducedMiqp(problem, eliminate=s.condense, metric=False, boxes=False)
+            red = ReducedMiqp(problem, eliminate=s.condense, metric=False, boxes=False, cache=self._cache)
             self._red = red
             if not red.cq.consistent:
                 self._bad = (MiqpStatus.INFEASIBLE, "equality rows inconsistent")
             else:
-                G = len(problem.groups)
-                W = [np.asarray(weights[g] if weights is not None else s.weights, float)
-                     for g in range(G)]
+                if weights is None:
+                    W = [np.asarray(s.weights, float)] * len(problem.groups)
+                else:
+                    W = [np.asarray(weights[g], float) for g in range(len(problem.groups))]
                 if any(w.shape != (len(grp.index),) or np.any(w <= 0) for w, grp in zip(W, problem.groups)):
                     raise ValueError("weights: one positive diagonal per group of the group's size")
                 self._W = W
-                # x-update Hessian: H + rho sum_g C_g' D_g C_g (constant over iterations)
-                Hx = red.H.copy()
-                for gr, w in zip(red.groups, W):
-                    Hx += s.rho * gr.C.T @ (w[:, None] * gr.C)
-                self._Hx = Hx
+                self._Hx = None  # x-update Hessian, built on the first iteration that needs it
         self._setup_time = time.perf_counter() - t0
+
+    def _x_hessian(self):
+        """H + rho sum_g C_g' D_g C_g (constant over iterations)."""
+        if self._Hx is None:
+            Hx = self._red.H.copy()
+            for gr, w in zip(self._red.groups, self._W):
+                Hx += self.settings.rho * gr.C.T @ (w[:, None] * gr.C)
+            self._Hx = Hx
+        return self._Hx
+
+    def _groups_at(self, v):
+        red = self._red
+        if red.cq.identity:
+            return [v[gr.index] for gr in red.groups]
+        return [gr.C @ v + gr.c for gr in red.groups]
 
     def solve(self, project: Projector | None = None) -> AdmmResult:
         t0 = time.perf_counter()
@@ -147,35 +177,36 @@ class Admm:
             return AdmmResult(self._bad[0], None, np.inf, None, np.zeros(0),
                               {"setup": self._setup_time, "total": 0.0}, self._bad[1])
         if project is None:
-            project = region_projector(self.problem, s.weights)
+            project = region_projector(self.problem, s.weights, self._proj_cache)
         red, G = self._red, len(self.problem.groups)
         A, lo, hi, se = red.A, red.lo, red.hi, red.sense
         tol = s.primal_tol
-        v, fv, flag, _ = _daqp_solve(red.H, red.cq.f, A, hi, lo, se, primal_tol=tol)
+        v, fv, flag, _ = bnb._daqp_solve(red.H, red.f, A, hi, lo, se, primal_tol=tol)
         t_init = time.perf_counter() - t0
         if flag not in (1, 2):
             return self._fail(daqp_status(flag), "initial QP", t0, t_init)
-        zs = [gr.C @ v + gr.c for gr in red.groups]
-        ws = [np.zeros_like(z) for z in zs]
         res, t_proj, t_iter = [], 0.0, 0.0
+        if s.iterations:
+            zs = self._groups_at(v)
+            ws = [np.zeros_like(z) for z in zs]
         for _ in range(s.iterations):
             t1 = time.perf_counter()
-            q = red.cq.f.copy()
+            q = red.f.copy()
             for gr, w, z, u in zip(red.groups, self._W, zs, ws):
                 q += s.rho * gr.C.T @ (w * (gr.c - z + u))
-            v, _, flag, _ = _daqp_solve(self._Hx, q, A, hi, lo, se, primal_tol=tol)
+            v, _, flag, _ = bnb._daqp_solve(self._x_hessian(), q, A, hi, lo, se, primal_tol=tol)
             t2 = time.perf_counter()
             t_iter += t2 - t1
             if flag not in (1, 2):
                 return self._fail(daqp_status(flag), "x-update QP", t0, t_init)
-            xs = [gr.C @ v + gr.c for gr in red.groups]
+            xs = self._groups_at(v)
             zs = [np.asarray(project(g, xs[g] + ws[g])[0], float) for g in range(G)]
             t_proj += time.perf_counter() - t2
             ws = [u + x - z for u, x, z in zip(ws, xs, zs)]
             res.append(float(np.sqrt(sum((x - z) @ (w * (x - z)) for x, z, w in zip(xs, zs, self._W)))))
         # convex restriction of the final x, then polish
         t1 = time.perf_counter()
-        xs = [gr.C @ v + gr.c for gr in red.groups]
+        xs = self._groups_at(v)
         assign = tuple(int(project(g, xs[g])[1]) for g in range(G))
         t2 = time.perf_counter()
         t_proj += t2 - t1

@@ -12,6 +12,7 @@ active set, the fastest choice for the small dense problems of MPFC, tens of var
 from __future__ import annotations
 
 import enum
+import functools
 import time
 from dataclasses import dataclass, field, fields
 from typing import Any
@@ -436,9 +437,18 @@ class CondensedQp:
     sense: np.ndarray    # 0 inequality, 5 equality (only when not condensing)
     consistent: bool = True
     extra: dict = field(default_factory=dict)
+    identity: bool = False   # Z is the identity and x0 = 0 (nothing was eliminated): v is x
 
     def to_x(self, v: np.ndarray) -> np.ndarray:
-        return self.x0 + self.Z @ v
+        return np.array(v, dtype=float) if self.identity else self.x0 + self.Z @ v
+
+
+@functools.lru_cache(maxsize=8)
+def _eye_zeros(n: int):
+    """Read-only identity and zero vector of size n, shared by every identity condensing."""
+    I, z = np.eye(n), np.zeros(n)
+    I.flags.writeable = z.flags.writeable = False
+    return I, z
 
 
 def _null_space(Aeq, beq, tol):
@@ -477,9 +487,10 @@ def condense(H, f, A, lA, uA, lb, ub, *, eliminate: bool = True, tol: float = 1e
     hi = np.concatenate([uA, ub[fin_b]])
     eq = lo == hi
     if not eliminate or not eq.any():
-        sense = np.where(eq, 5, 0).astype(np.int32)
-        return CondensedQp(np.zeros(n), np.eye(n), H, f, 0.0, rows, np.maximum(lo, -INF),
-                           np.minimum(hi, INF), sense)
+        sense = (eq * 5).astype(np.int32)
+        I, z = _eye_zeros(n)
+        return CondensedQp(z, I, H, f, 0.0, rows, np.maximum(lo, -INF), np.minimum(hi, INF), sense,
+                           identity=True)
     Aeq, beq = rows[eq], hi[eq]
     Z, x0, consistent = _null_space(Aeq, beq, tol)
     ne = ~eq

@@ -1,0 +1,397 @@
+"""Best-first branch and bound over "each group in one of its regions" (see ``cfmpfc.sqp.miqp``).
+
+``ReducedMiqp`` is the condensed problem every node reads: base rows (the convex QP) plus, per
+group, every region's rows mapped to the reduced variables v.  A node QP is the base rows plus
+the blocks of the assigned regions, one DAQP call.  The quadratic-growth bound of a child
+(module docstring of ``miqp``) needs, per region row gamma, ``1 / (2 gamma' H^+ gamma)``.
+
+Why the caches: at these sizes (10-60 variables) each numpy call costs microseconds, more than
+its arithmetic, so the floor of a solve is the number of calls.  The MPFC controller re-solves
+every 10 ms with the *same* ``Group``/``Region`` objects while the candidate footholds do not
+change, and nothing is eliminated (the map v -> x is the identity).  Then the group row
+blocks depend only on (regions, index, n): ``SetupCache`` keeps them, keyed on the regions
+tuples' identity (verified with ``is`` on hit, so a recycled ``id`` can never alias) -- regions
+are immutable values (read-only arrays).  The eigen-decomposition of H is reused only when H
+is equal (``np.array_equal``).  Everything that depends on f, bounds or A is recomputed on
+every setup, so a cached setup equals a fresh one exactly.
+"""
+from __future__ import annotations
+
+import heapq
+import itertools
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import lapack
+
+from cfmpfc.sqp.miqp import BnbSettings, MiqpProblem, MiqpResult, MiqpStatus, _check, _fail
+from cfmpfc.sqp.qp import INF, CondensedQp, QpStatus, condense, daqp_status
+
+
+@dataclass(eq=False)
+class _GroupRows:
+    """One group's regions mapped to the reduced variables v (read-only once built)."""
+
+    index: list            # x indices of the group
+    C: np.ndarray          # z = C v + c
+    c: np.ndarray
+    G: np.ndarray          # all region rows in v (node QPs take slices of these)
+    h: np.ndarray
+    lo: np.ndarray         # h on plane rows, -inf elsewhere
+    sense: np.ndarray      # DAQP sense: 5 on plane rows
+    starts: list           # region i owns rows starts[i]:ends[i]
+    ends: list
+    Gv: np.ndarray         # the same rows with every plane row also negated: violation = Gv v - hv
+    hv: np.ndarray
+    vstarts: np.ndarray    # reduceat offsets into Gv
+
+
+def _group_rows(g, cq: CondensedQp) -> _GroupRows:
+    R, rb, e, starts, Rv, rbv, vstarts = g.stacked
+    idx = list(g.index)
+    if cq.identity:  # v is x: the rows are the region rows placed in the group's columns
+        n = cq.f.shape[0]
+        C, c = cq.Z[idx], cq.x0[idx]
+        G = np.zeros((R.shape[0], n))
+        G[:, idx] = R
+        Gv = np.zeros((Rv.shape[0], n))
+        Gv[:, idx] = Rv
+        h, hv = rb, rbv
+    else:
+        C, c = cq.Z[idx], cq.x0[idx]
+        G, h = R @ C, rb - R @ c
+        Gv, hv = Rv @ C, rbv - Rv @ c
+    lo = np.where(e, h, -INF)
+    return _GroupRows(idx, C, c, G, h, lo, (e * 5).astype(np.int32), starts[:-1].tolist(),
+                      starts[1:].tolist(), Gv, hv, vstarts)
+
+
+class _Layout:
+    """All groups' rows stacked, so a point's violations of every region are three calls."""
+
+    def __init__(self, groups: list, refs: tuple):
+        self.groups, self.refs = groups, refs
+        G = len(groups)
+        nreg = [len(gr.vstarts) for gr in groups]
+        nrow = [gr.hv.shape[0] for gr in groups]
+        self.rofs = np.cumsum([0] + nreg).tolist()   # group g's regions: rofs[g]:rofs[g+1]
+        vofs = np.cumsum([0] + nrow)
+        if G:
+            self.Gv = np.concatenate([gr.Gv for gr in groups])
+            self.hv = np.concatenate([gr.hv for gr in groups])
+            self.vstarts = np.concatenate([gr.vstarts + o for gr, o in zip(groups, vofs)])
+            self.rownorm2 = (self.Gv ** 2).sum(axis=1)
+        self.all_regions = [np.arange(k) for k in nreg]
+
+
+class SetupCache:
+    """What survives between ``setup`` calls of one solver (see module docstring)."""
+
+    MAX_LAYOUTS = 16
+
+    def __init__(self):
+        self._layouts = {}
+        self._eig = None   # (H copy, w, V, info)
+
+    def layout(self, groups: tuple, cq: CondensedQp) -> _Layout:
+        n = cq.f.shape[0]
+        if not cq.identity:  # the rows depend on this problem's condensing map
+            return _Layout([_group_rows(g, cq) for g in groups], ())
+        key = (n,) + tuple((id(g.regions), g.index) for g in groups)
+        lay = self._layouts.get(key)
+        if lay is not None and all(a is g.regions for a, g in zip(lay.refs, groups)):
+            return lay
+        lay = _Layout([_group_rows(g, cq) for g in groups], tuple(g.regions for g in groups))
+        if len(self._layouts) >= self.MAX_LAYOUTS:
+            self._layouts.clear()
+        self._layouts[key] = lay
+        return lay
+
+    def eig(self, H: np.ndarray):
+        e = self._eig
+        if e is not None and e[0].shape == H.shape and (e[0] == H).all():
+            return e[1:]
+        w, V, info = lapack.dsyev(H)
+        self._eig = (H.copy(), w, V, info)
+        return w, V, info
+
+
+class ReducedMiqp:
+    """The condensed problem with per-region row blocks; shared by B&B, ADMM and DAQP-BnB."""
+
+    def __init__(self, problem: MiqpProblem, *, eliminate: bool = True, metric: bool = True,
+                 boxes: bool = True, flat_reg: float = 1e-9, cache: SetupCache | None = None):
+        p = problem
+        self.problem = p
+        cq = condense(p.H, p.f, p.A, p.lA, p.uA, p.lb, p.ub, eliminate=eliminate)
+        self.cq, self.f = cq, cq.f
+        cache = cache or SetupCache()
+        lay = cache.layout(p.groups, cq)
+        self.layout, self.groups = lay, lay.groups
+        self.A, self.lo, self.hi, self.sense = cq.A, cq.lo, cq.hi, cq.sense
+        if boxes and any(g.box is not None for g in p.groups):
+            A, lo, hi, se = [cq.A], [cq.lo], [cq.hi], [cq.sense]
+            for g, gr in zip(p.groups, lay.groups):
+                if g.box is not None:
+                    A.append(gr.C)
+                    lo.append(g.box[0] - gr.c)
+                    hi.append(g.box[1] - gr.c)
+                    se.append(np.zeros(len(gr.index), np.int32))
+            self.A, self.lo, self.hi = np.concatenate(A), np.concatenate(lo), np.concatenate(hi)
+            self.sense = np.concatenate(se)
+        if self.A.shape[0] == 0:  # DAQP wants at least one row
+            self.A, self.lo, self.hi = np.zeros((1, cq.f.shape[0])), -np.ones(1), np.ones(1)
+            self.sense = np.zeros(1, np.int32)
+        self.metric_ok = False
+        self.H = cq.H
+        if cq.H.shape[0] == 0:
+            return
+        w, V, info = cache.eig(cq.H)
+        if info != 0:
+            return
+        top = max(abs(float(w[0])), abs(float(w[-1])), 1e-300)  # dsyev: ascending order
+        k = int(np.searchsorted(w, 1e-9 * top, side="right"))      # w[:k] are the flat ones
+        pos = None  # None: every eigenvalue counts
+        if k:
+            pos = w > 1e-9 * top
+            if flat_reg > 0:
+                # Flat directions without a linear term (e.g. a footstep height the cost
+                # ignores): a tiny curvature there keeps DAQP on its fast path, changing the
+                # optimum by at most flat_reg * top / 2 * |v_flat|^2.  Bounds then use the
+                # same curvature.
+                N = V[:, :k]
+                fN = (cq.f @ N).tolist()
+                thr = 1e-12 * (1.0 + float(np.abs(cq.f).max()))
+                flat = [abs(t) <= thr for t in fN]
+                if any(flat):
+                    Nf = N if all(flat) else N[:, flat]
+                    self.H = cq.H + (flat_reg * top) * (Nf @ Nf.T)
+                    w = w.copy()
+                    w[:k][np.asarray(flat)] += flat_reg * top
+                    pos = w > 1e-9 * top * flat_reg
+                    if pos.all():
+                        pos = None
+        if metric and self.groups:
+            self._metric(w, V, pos)
+
+    def _metric(self, w, V, pos):
+        """Per region row gamma, 1 / (2 gamma' H^+ gamma) (0 where gamma leaves range(H))."""
+        lay = self.layout
+        Y = lay.Gv @ V
+        Y *= Y
+        if pos is None:
+            sig = Y @ (1.0 / w)
+            ok = sig > 0
+        else:
+            sig = Y[:, pos] @ (1.0 / w[pos])
+            ok = Y[:, ~pos].sum(axis=1) <= 1e-14 * lay.rownorm2
+        self.inv2s = np.divide(0.5 * (1.0 - 1e-9), sig, out=np.zeros_like(sig), where=ok)
+        self.metric_ok = True
+
+    def point(self, v: np.ndarray):
+        """At v, for every region of every group (order of ``layout.rofs``): its largest row
+        violation and the quadratic-growth bound increment of restricting to it."""
+        lay = self.layout
+        r = lay.Gv @ v
+        r -= lay.hv
+        reg = np.maximum.reduceat(r, lay.vstarts)
+        if not self.metric_ok:
+            return reg, np.zeros_like(reg)
+        np.maximum(r, 0.0, out=r)
+        r *= r
+        r *= self.inv2s
+        return reg, np.maximum.reduceat(r, lay.vstarts)
+
+    def node_qp(self, assignment):
+        """Rows of the relaxation where group g is in region assignment[g] (or free if < 0)."""
+        A, lo, hi, se = [self.A], [self.lo], [self.hi], [self.sense]
+        for gr, i in zip(self.groups, assignment):
+            if i >= 0:
+                s0, s1 = gr.starts[i], gr.ends[i]
+                A.append(gr.G[s0:s1])
+                lo.append(gr.lo[s0:s1])
+                hi.append(gr.h[s0:s1])
+                se.append(gr.sense[s0:s1])
+        if len(A) == 1:
+            return self.A, self.lo, self.hi, self.sense
+        return np.concatenate(A), np.concatenate(lo), np.concatenate(hi), np.concatenate(se)
+
+    def solve_node(self, assignment, primal_tol=1e-9):
+        """(status, v, objective incl. constant); the QP in v, one DAQP call."""
+        A, lo, hi, se = self.node_qp(assignment)
+        v, fv, flag, _ = _daqp_solve(self.H, self.f, A, hi, lo, se, primal_tol=primal_tol)
+        if flag == 1 or flag == 2:
+            return QpStatus.SOLVED, v, fv + self.cq.const
+        return daqp_status(flag), v, np.inf
+
+
+def _daqp_solve(*args, **kw):
+    import daqp
+    global _daqp_solve
+    _daqp_solve = daqp.solve  # bind once: the call sits on every node's path
+    return daqp.solve(*args, **kw)
+
+
+class BranchAndBound:
+    """Best-first B&B over group assignments (see ``cfmpfc.sqp.miqp``'s docstring).
+
+    ``setup`` reuses the previous ticks' group row blocks (``SetupCache``); ``solve`` costs
+    one DAQP call per node plus a handful of numpy calls per expanded node."""
+
+    name = "bnb"
+
+    @staticmethod
+    def available() -> bool:
+        try:
+            import daqp  # noqa: F401
+            return True
+        except ImportError:
+            return False
+
+    def __init__(self, settings: BnbSettings | None = None):
+        self.settings = settings or BnbSettings()
+        self._bad = None
+        self._red = None
+        self._cache = SetupCache()
+
+    def setup(self, problem: MiqpProblem) -> None:
+        t0 = time.perf_counter()
+        self.problem = problem
+        self._bad = _check(problem)
+        self._red = None
+        if self._bad is None:
+            try:
+                s = self.settings
+                self._red = ReducedMiqp(problem, eliminate=s.condense, metric=s.metric_bounds,
+                                        flat_reg=s.flat_reg, cache=self._cache)
+                if not self._red.cq.consistent:
+                    self._bad = (MiqpStatus.INFEASIBLE, "equality rows inconsistent")
+            except (np.linalg.LinAlgError, ValueError) as e:
+                self._bad = (MiqpStatus.NUMERICAL_ERROR, f"setup: {e}")
+        self._setup_time = time.perf_counter() - t0
+
+    def solve(self) -> MiqpResult:
+        t0 = time.perf_counter()
+        if self._bad is not None:
+            r = _fail(*self._bad, self.name, t0)
+            r.timings["setup"] = self._setup_time
+            return r
+        s, red = self.settings, self._red
+        G, ro, tol = len(red.groups), red.layout.rofs, s.primal_tol
+        nodes = qps = 1
+        st, v, J = red.solve_node((-1,) * G, tol)
+        t_root = time.perf_counter() - t0
+        if st is not QpStatus.SOLVED:
+            status = {QpStatus.INFEASIBLE: MiqpStatus.INFEASIBLE,
+                      QpStatus.UNBOUNDED: MiqpStatus.UNBOUNDED}.get(st, MiqpStatus.NUMERICAL_ERROR)
+            if status is MiqpStatus.UNBOUNDED:  # relaxation unbounded: fall back to enumeration
+                return self._finish(*self._enumerate(), t0, t_root)
+            return _fail(status, f"root relaxation: {st.value}", self.name, t0, nodes, qps)
+        if G == 0:
+            return self._finish(MiqpStatus.OPTIMAL, v, (), nodes, qps, t0, t_root)
+        UB, best_v, best_a = np.inf, None, None
+        cut = np.inf  # prune a bound at or above this: UB - (abs_gap + rel_gap |UB|)
+
+        # incumbent: every group in the region nearest its relaxed point
+        reg, inc = red.point(v)
+        guess = tuple(int(reg[ro[g]:ro[g + 1]].argmin()) for g in range(G))
+        st2, v2, J2 = red.solve_node(guess, tol)
+        qps += 1
+        if st2 is QpStatus.SOLVED:
+            UB, best_v, best_a = J2, v2, guess
+            cut = UB - (s.abs_gap + s.rel_gap * abs(UB))
+        # global pre-pruning of regions by the root bound (one mask over every group's
+        # regions); the incumbent's regions stay candidates
+        alive = (J + inc) < cut
+        if best_a is not None:
+            alive[[ro[g] + best_a[g] for g in range(G)]] = True
+        heap, counter = [], itertools.count()
+        inf = np.inf
+
+        def expand(a, v, J, reg, inc):
+            """Push children of node (a, v, J); may close the node with a leaf."""
+            nonlocal UB, best_v, best_a, qps, cut
+            masked = np.where(alive, reg, inf)   # violation of each candidate region
+            free, inside = [], {}
+            for g in range(G):
+                if a[g] >= 0:
+                    continue
+                seg = masked[ro[g]:ro[g + 1]]
+                j = int(seg.argmin())
+                m = float(seg[j])
+                if m == inf:  # no candidate region left for this group
+                    return
+                if m <= s.feas_tol:
+                    inside[g] = j
+                free.append((g, m))
+            if len(inside) == len(free):  # relaxation already feasible: its subtree is solved
+                leaf = tuple(inside.get(g, a[g]) for g in range(G))
+                st3, v3, J3 = red.solve_node(leaf, tol)
+                qps += 1
+                if st3 is QpStatus.SOLVED:
+                    if J3 < UB:
+                        UB, best_v, best_a = J3, v3, leaf
+                        cut = UB - (s.abs_gap + s.rel_gap * abs(UB))
+                    if J3 <= J + s.abs_gap + s.rel_gap * abs(J3):
+                        return
+            lbs = J + inc
+            live = (lbs < cut) & alive
+            best = None
+            for g, m in free:  # branch on the group with fewest live children
+                key = (int(np.count_nonzero(live[ro[g]:ro[g + 1]])), -m)
+                if best is None or key < best[0]:
+                    best = (key, g)
+            g = best[1]
+            kids = np.flatnonzero(live[ro[g]:ro[g + 1]])
+            if kids.size == 0:
+                return
+            order = kids[np.argsort(reg[ro[g]:ro[g + 1]][kids], kind="stable")].tolist()
+            lb = lbs[ro[g]:ro[g + 1]].tolist()
+            for i in order:
+                heapq.heappush(heap, (lb[i], next(counter), a[:g] + (i,) + a[g + 1:]))
+
+        expand((-1,) * G, v, J, reg, inc)
+        limited = False
+        while heap:
+            lb, _, a = heapq.heappop(heap)
+            if lb >= cut:
+                break
+            if nodes >= s.max_nodes:
+                limited = True
+                break
+            st, v, Jn = red.solve_node(a, tol)
+            nodes += 1
+            qps += 1
+            if st is not QpStatus.SOLVED or Jn >= cut:
+                continue
+            if min(a) >= 0:
+                UB, best_v, best_a = Jn, v, a
+                cut = UB - (s.abs_gap + s.rel_gap * abs(UB))
+                continue
+            expand(a, v, Jn, *red.point(v))
+        if best_v is None:
+            status = MiqpStatus.NODE_LIMIT if limited else MiqpStatus.INFEASIBLE
+            return _fail(status, "no feasible assignment", self.name, t0, nodes, qps)
+        status = MiqpStatus.NODE_LIMIT if limited else MiqpStatus.OPTIMAL
+        return self._finish(status, best_v, best_a, nodes, qps, t0, t_root)
+
+    def _enumerate(self):
+        red, nodes, best = self._red, 0, (np.inf, None, None)
+        for a in itertools.product(*[range(len(g.regions)) for g in self.problem.groups]):
+            st, v, J = red.solve_node(a, self.settings.primal_tol)
+            nodes += 1
+            if st is QpStatus.SOLVED and J < best[0]:
+                best = (J, v, a)
+        status = MiqpStatus.OPTIMAL if best[1] is not None else MiqpStatus.INFEASIBLE
+        return status, best[1], best[2], nodes, nodes
+
+    def _finish(self, status, v, a, nodes, qps, t0, t_root):
+        t = {"setup": self._setup_time, "root": t_root}
+        if v is None:
+            return MiqpResult(status, None, np.inf, None, nodes, qps, t, self.name)
+        x = self._red.cq.to_x(v)
+        t["total"] = time.perf_counter() - t0
+        t["search"] = t["total"] - t_root
+        return MiqpResult(status, x, self.problem.objective(x), np.asarray(a, int), nodes, qps, t,
+                          self.name)
