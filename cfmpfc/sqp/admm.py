@@ -176,16 +176,18 @@ class Admm:
         if self._bad is not None:
             return AdmmResult(self._bad[0], None, np.inf, None, np.zeros(0),
                               {"setup": self._setup_time, "total": 0.0}, self._bad[1])
-        if project is None:
+        t_proj = 0.0
+        if project is None:  # built per call (cached per regions tuple); counted as projection
             project = region_projector(self.problem, s.weights, self._proj_cache)
+            t_proj = time.perf_counter() - t0
         red, G = self._red, len(self.problem.groups)
         A, lo, hi, se = red.A, red.lo, red.hi, red.sense
         tol = s.primal_tol
         v, fv, flag, _ = bnb._daqp_solve(red.H, red.f, A, hi, lo, se, primal_tol=tol)
-        t_init = time.perf_counter() - t0
+        t_init = time.perf_counter() - t0 - t_proj
         if flag not in (1, 2):
             return self._fail(daqp_status(flag), "initial QP", t0, t_init)
-        res, t_proj, t_iter = [], 0.0, 0.0
+        res, t_iter = [], 0.0
         if s.iterations:
             zs = self._groups_at(v)
             ws = [np.zeros_like(z) for z in zs]

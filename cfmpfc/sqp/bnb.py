@@ -92,20 +92,24 @@ class SetupCache:
 
     def __init__(self):
         self._layouts = {}
+        self._last = None  # (groups tuple, n, layout) of the previous setup
         self._eig = None   # (H copy, w, V, info)
 
     def layout(self, groups: tuple, cq: CondensedQp) -> _Layout:
         n = cq.f.shape[0]
         if not cq.identity:  # the rows depend on this problem's condensing map
             return _Layout([_group_rows(g, cq) for g in groups], ())
+        last = self._last  # the controller passes the same groups tuple tick after tick
+        if last is not None and last[0] is groups and last[1] == n:
+            return last[2]
         key = (n,) + tuple((id(g.regions), g.index) for g in groups)
         lay = self._layouts.get(key)
-        if lay is not None and all(a is g.regions for a, g in zip(lay.refs, groups)):
-            return lay
-        lay = _Layout([_group_rows(g, cq) for g in groups], tuple(g.regions for g in groups))
-        if len(self._layouts) >= self.MAX_LAYOUTS:
-            self._layouts.clear()
-        self._layouts[key] = lay
+        if lay is None or not all(a is g.regions for a, g in zip(lay.refs, groups)):
+            lay = _Layout([_group_rows(g, cq) for g in groups], tuple(g.regions for g in groups))
+            if len(self._layouts) >= self.MAX_LAYOUTS:
+                self._layouts.clear()
+            self._layouts[key] = lay
+        self._last = (groups, n, lay)  # holds the tuple: its id cannot be recycled meanwhile
         return lay
 
     def eig(self, H: np.ndarray):
@@ -161,17 +165,26 @@ class ReducedMiqp:
                 # optimum by at most flat_reg * top / 2 * |v_flat|^2.  Bounds then use the
                 # same curvature.
                 N = V[:, :k]
-                fN = (cq.f @ N).tolist()
-                thr = 1e-12 * (1.0 + float(np.abs(cq.f).max()))
-                flat = [abs(t) <= thr for t in fN]
+                thr = 1e-12 * (1.0 + float(abs(cq.f).max()))
+                flat = [abs(t) <= thr for t in (cq.f @ N).tolist()]
                 if any(flat):
-                    Nf = N if all(flat) else N[:, flat]
-                    self.H = cq.H + (flat_reg * top) * (Nf @ Nf.T)
-                    w = w.copy()
-                    w[:k][np.asarray(flat)] += flat_reg * top
-                    pos = w > 1e-9 * top * flat_reg
-                    if pos.all():
-                        pos = None
+                    c = flat_reg * top
+                    if all(flat):
+                        Nf = N * c
+                        self.H = cq.H + Nf @ N.T
+                        if metric:
+                            w = w.copy()
+                            w[:k] += c
+                    else:
+                        Nf = N[:, flat]
+                        self.H = cq.H + (Nf * c) @ Nf.T
+                        if metric:
+                            w = w.copy()
+                            w[:k][np.asarray(flat)] += c
+                    if metric:
+                        pos = w > 1e-9 * top * flat_reg
+                        if pos.all():
+                            pos = None
         if metric and self.groups:
             self._metric(w, V, pos)
 

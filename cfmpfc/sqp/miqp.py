@@ -116,9 +116,16 @@ class Group:
             if not isinstance(r, Region) or r.dim != len(self.index):
                 raise ValueError("Group.regions: each must be a Region of the group's dimension")
         if self.box is not None:
-            lo, hi = (_arr(v, (len(self.index),), "Group.box") for v in self.box)
+            lo, hi = (np.array(_arr(v, (len(self.index),), "Group.box")) for v in self.box)
+            lo.flags.writeable = hi.flags.writeable = False  # immutable, like the regions
             object.__setattr__(self, "box", (lo, hi))
 
+
+    @functools.cached_property
+    def searchable(self) -> bool:
+        """Has regions, all finite, and a NaN-free box (cached: groups are immutable)."""
+        return bool(self.regions) and all(r.finite for r in self.regions) and (
+            self.box is None or not (np.isnan(self.box[0]).any() or np.isnan(self.box[1]).any()))
 
     @functools.cached_property
     def stacked(self):
@@ -263,9 +270,7 @@ def _check(problem: MiqpProblem):
     p = problem
     if ((p.lA <= p.uA).all() and (p.lb <= p.ub).all()
             and math.isfinite(p.H.sum() + p.f.sum() + p.A.sum())
-            and all(g.regions and all(r.finite for r in g.regions)
-                    and (g.box is None or not (np.isnan(g.box[0]).any() or np.isnan(g.box[1]).any()))
-                    for g in p.groups)):
+            and all(g.searchable for g in p.groups)):
         return None
     if problem.has_nan():
         return MiqpStatus.INVALID_INPUT, "NaN or inf in problem data"

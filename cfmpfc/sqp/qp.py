@@ -478,19 +478,20 @@ def condense(H, f, A, lA, uA, lb, ub, *, eliminate: bool = True, tol: float = 1e
     clipped to +-1e30 (DAQP's infinity).  Written with few numpy calls: at these sizes each
     call's overhead costs more than its arithmetic."""
     n = f.shape[0]
-    fin_b = np.nonzero(np.isfinite(lb) | np.isfinite(ub))[0]
-    nb = fin_b.shape[0]
-    rows = np.zeros((A.shape[0] + nb, n))
-    rows[:A.shape[0]] = A
-    rows[A.shape[0] + np.arange(nb), fin_b] = 1.0
-    lo = np.concatenate([lA, lb[fin_b]])
-    hi = np.concatenate([uA, ub[fin_b]])
+    I, z = _eye_zeros(n)
+    fin = np.isfinite(lb)
+    fin |= np.isfinite(ub)
+    fin_b = np.flatnonzero(fin)
+    rows = np.concatenate((A, I[fin_b]))
+    lo = np.concatenate((lA, lb[fin_b]))
+    hi = np.concatenate((uA, ub[fin_b]))
     eq = lo == hi
     if not eliminate or not eq.any():
-        sense = (eq * 5).astype(np.int32)
-        I, z = _eye_zeros(n)
-        return CondensedQp(z, I, H, f, 0.0, rows, np.maximum(lo, -INF), np.minimum(hi, INF), sense,
-                           identity=True)
+        sense = np.zeros(eq.shape[0], np.int32)
+        sense[eq] = 5
+        np.maximum(lo, -INF, out=lo)
+        np.minimum(hi, INF, out=hi)
+        return CondensedQp(z, I, H, f, 0.0, rows, lo, hi, sense, identity=True)
     Aeq, beq = rows[eq], hi[eq]
     Z, x0, consistent = _null_space(Aeq, beq, tol)
     ne = ~eq

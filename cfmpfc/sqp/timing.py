@@ -8,7 +8,12 @@ and timing bounds, a trust box on the first footstep, and a grid of tilted recta
 "stones" (vertical-prism halfspaces plus a plane row) as the regions of every footstep.
 Nothing here knows a robot: the numbers only mimic the sizes and conditioning.
 
-Run ``python -m cfmpfc.sqp.timing [--n 500] [--groups 2] [--regions 20]`` for a table.
+Run ``python -m cfmpfc.sqp.timing [--n 500] [--groups 2] [--regions 20]`` for a table, or
+``python -m cfmpfc.sqp.timing --pickle PATH --solvers bnb,gurobi,daqp_bnb,admm`` on recorded
+instances (a pickled list of ``MiqpProblem`` in control-tick order).  ``--repeats k`` makes k
+passes over the whole sequence and keeps each instance's fastest pass: consecutive instances
+stay consecutive, so the solvers' tick-to-tick caches behave as in closed loop.  For ``admm``
+the time excludes the projector (the generic exact ``region_projector``), reported apart.
 """
 from __future__ import annotations
 
@@ -33,35 +38,60 @@ class SolverTimes:
     status: list
     available: bool = True
     message: str = ""
+    parts: dict | None = None   # optional per-instance breakdowns (e.g. admm projection)
 
 
 def time_miqp_solvers(problems, solvers=("bnb", "gurobi", "daqp_bnb"), repeats: int = 1,
                       settings: dict | None = None) -> dict:
-    """Run every solver on every problem (``repeats`` times, keeping the fastest run)."""
+    """Run every solver on every problem; ``repeats`` passes over the sequence, keeping each
+    instance's fastest.  ``"admm"`` times ``cfmpfc.sqp.admm.Admm`` without its projector."""
     out = {}
     for name in solvers:
+        if name == "admm":
+            out[name] = _time_admm(problems, repeats, (settings or {}).get(name))
+            continue
         solver = make_miqp_solver(name, (settings or {}).get(name))
         if not solver.available():
             out[name] = SolverTimes(name, np.array([]), np.array([]), np.array([]), [], False,
                                     f"{name} is not available (package or licence missing)")
             continue
-        tot, sol, obj, sts = [], [], [], []
-        for p in problems:
-            best = None
-            for _ in range(max(1, repeats)):
+        best = [None] * len(problems)
+        for _ in range(max(1, repeats)):
+            for k, p in enumerate(problems):
                 t0 = time.perf_counter()
                 solver.setup(p)
                 t1 = time.perf_counter()
                 r = solver.solve()
                 t2 = time.perf_counter()
-                if best is None or t2 - t0 < best[0]:
-                    best = (t2 - t0, t2 - t1, r)
-            tot.append(best[0])
-            sol.append(best[1])
-            obj.append(best[2].objective)
-            sts.append(best[2].status)
-        out[name] = SolverTimes(name, np.array(tot), np.array(sol), np.array(obj), sts)
+                if best[k] is None or t2 - t0 < best[k][0]:
+                    best[k] = (t2 - t0, t2 - t1, r)
+        out[name] = SolverTimes(name, np.array([b[0] for b in best]), np.array([b[1] for b in best]),
+                                np.array([b[2].objective for b in best]), [b[2].status for b in best])
     return out
+
+
+def _time_admm(problems, repeats, settings) -> SolverTimes:
+    """ADMM core (setup + QPs + bookkeeping) = wall time minus the projector's share."""
+    from cfmpfc.sqp.admm import Admm
+    solver = Admm(settings)
+    best = [None] * len(problems)
+    for _ in range(max(1, repeats)):
+        for k, p in enumerate(problems):
+            t0 = time.perf_counter()
+            solver.setup(p)
+            t1 = time.perf_counter()
+            r = solver.solve()
+            t2 = time.perf_counter()
+            proj = r.timings.get("projection", 0.0)
+            core = t2 - t0 - proj
+            if best[k] is None or core < best[k][0]:
+                best[k] = (core, t2 - t1 - proj, r, proj, t1 - t0)
+    parts = {"projection": np.array([b[3] for b in best]), "setup": np.array([b[4] for b in best]),
+             "initial": np.array([b[2].timings.get("initial", 0.0) for b in best]),
+             "polish": np.array([b[2].timings.get("polish", 0.0) for b in best])}
+    return SolverTimes("admm", np.array([b[0] for b in best]), np.array([b[1] for b in best]),
+                       np.array([b[2].objective for b in best]), [b[2].status for b in best],
+                       parts=parts)
 
 
 def agreement(times: dict, reference: str, other: str, rel: float = 1e-6) -> float:
@@ -75,15 +105,18 @@ def agreement(times: dict, reference: str, other: str, rel: float = 1e-6) -> flo
 
 def summary_table(times: dict) -> str:
     rows = [f"{'solver':<12}{'median ms':>11}{'p99 ms':>9}{'p99.9 ms':>10}{'max ms':>9}"
-            f"{'solve med':>11}{'optimal':>9}"]
+            f"{'solve med':>11}{'ok':>9}"]
     for t in times.values():
         if not t.available:
             rows.append(f"{t.name:<12}  {t.message}")
             continue
         q = np.percentile(t.total, [50, 99, 99.9]) * 1e3
-        ok = np.mean([s is MiqpStatus.OPTIMAL for s in t.status])
+        ok = np.mean([s in (MiqpStatus.OPTIMAL, MiqpStatus.SOLVED) for s in t.status])
         rows.append(f"{t.name:<12}{q[0]:>11.3f}{q[1]:>9.3f}{q[2]:>10.3f}{t.total.max() * 1e3:>9.3f}"
                     f"{np.median(t.solve) * 1e3:>11.3f}{ok:>9.3f}")
+        for part, v in (t.parts or {}).items():
+            q = np.percentile(v, [50, 99, 99.9]) * 1e3
+            rows.append(f"  {part:<10}{q[0]:>11.3f}{q[1]:>9.3f}{q[2]:>10.3f}{v.max() * 1e3:>9.3f}")
     return "\n".join(rows)
 
 
@@ -207,20 +240,29 @@ def random_footstep_miqp(rng: np.random.Generator, n_groups: int = 2, n_regions:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--n", type=int, default=300)
+    ap.add_argument("--n", type=int, default=None, help="random instances (300), or the first n pickled")
     ap.add_argument("--groups", type=int, default=2)
     ap.add_argument("--regions", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--solvers", default="bnb,gurobi,daqp_bnb")
+    ap.add_argument("--solvers", default="bnb,gurobi,daqp_bnb", help="comma list; also 'admm'")
+    ap.add_argument("--pickle", default=None, help="pickled list of MiqpProblem (tick order)")
+    ap.add_argument("--repeats", type=int, default=1, help="passes over the sequence (fastest kept)")
     a = ap.parse_args(argv)
-    rng = np.random.default_rng(a.seed)
-    probs = [random_footstep_miqp(rng, a.groups, a.regions) for _ in range(a.n)]
+    if a.pickle:
+        import pickle
+        with open(a.pickle, "rb") as fh:
+            probs = list(pickle.load(fh))
+        probs = probs[:a.n] if a.n else probs
+    else:
+        rng = np.random.default_rng(a.seed)
+        probs = [random_footstep_miqp(rng, a.groups, a.regions) for _ in range(a.n or 300)]
     names = a.solvers.split(",")
-    times = time_miqp_solvers(probs, names)
+    times = time_miqp_solvers(probs, names, a.repeats)
+    print(f"{len(probs)} instances, {a.repeats} pass(es)")
     print(summary_table(times))
-    for other in names[1:]:
-        if times[other].available:
-            print(f"agreement {names[0]} vs {other}: {agreement(times, other, names[0]):.4f}")
+    exact = [nm for nm in names if nm != "admm" and times[nm].available]
+    for other in exact[1:]:
+        print(f"agreement {exact[0]} vs {other} (1e-6 rel): {agreement(times, other, exact[0]):.4f}")
     return 0
 
 
