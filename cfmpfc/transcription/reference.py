@@ -1,0 +1,246 @@
+"""Gait schedule, whole-body references (thesis eqs. 8.24-8.25) and the terrain distance.
+
+Three small pieces the whole-body transcription reads each tick, kept apart from it
+because none of them knows about the NLP:
+
+- :class:`GaitSchedule`: a walking gait on an absolute gait clock (initial double stance,
+  then alternating single stance / double stance of ``t_ss`` / ``t_ds``) and the knot
+  time grid of one solve, whose first steps are shrunk or stretched so every contact
+  transition lands on a knot (sec. 8.3.2, implementation details).
+- :class:`NominalPose`: the fixed-point IK standing pose ``q*`` with its least-norm
+  forces and torques ``lambda*``, ``u*`` (8.24), and the stance-dependent force and
+  torque references (double stance: ``lambda*``, ``u*``; single stance: twice the stance
+  leg's share, zero on the swing leg).
+- :class:`TerrainDistance`: signed distance of points to a terrain's boxes with its
+  gradient (the swing-foot clearance cost 8.16) and the height of the surface under a
+  point (touchdown).
+
+Floating-base path (8.25): the thesis anchors the pelvis reference at the current stance
+foot, ``p_stance(q_0) + [t v_x, t v_y +- l/2, H]``. We take the time origin ``t`` at the
+middle of that foot's single stance (the instant the pelvis passes over it in a symmetric
+gait), so the reference is continuous from one step to the next instead of jumping back
+to the foot at every touchdown. Before the first step both feet anchor at their midpoint.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+LEFT, RIGHT = 0, 1          # foot index; contact points (toe, heel) are 2*foot, 2*foot+1
+
+
+def _positive(obj, *names):
+    for n in names:
+        v = getattr(obj, n)
+        if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+            raise ValueError(f"{type(obj).__name__}.{n}: expected a positive number, got {v!r}")
+
+
+@dataclass(frozen=True)
+class GaitSettings:
+    """Walking gait. Durations: thesis table 8.1 (0.3 s single, 0.1 s double stance).
+
+    Table D.1 prints t_ds = 0.4 s; that contradicts table 8.1 and the thesis's own rule
+    that the horizon K h = 0.8 s be a whole number of steps (0.3 + 0.4 does not divide it),
+    so 0.1 s is the default; set ``t_ds=0.4`` for the D.1 reading.
+    """
+
+    t_ss: float = 0.3
+    t_ds: float = 0.1
+    t_start: float = 0.2      # initial double stance (standing) before the first step
+    first_stance: int = LEFT  # stance foot of the first single stance (right foot swings)
+    dt: float = 0.05          # nominal knot spacing h; t_ss and t_ds must be multiples
+
+    def __post_init__(self):
+        _positive(self, "t_ss", "t_ds", "dt")
+        if not (np.isfinite(self.t_start) and self.t_start >= 0):
+            raise ValueError(f"GaitSettings.t_start: expected >= 0, got {self.t_start!r}")
+        if self.first_stance not in (LEFT, RIGHT):
+            raise ValueError(f"GaitSettings.first_stance: expected 0 (left) or 1 (right), got "
+                             f"{self.first_stance!r}")
+        for n in ("t_ss", "t_ds"):
+            ratio = getattr(self, n) / self.dt
+            if abs(ratio - round(ratio)) > 1e-9:
+                raise ValueError(f"GaitSettings.{n}: must be a multiple of dt={self.dt}")
+
+
+@dataclass(frozen=True)
+class Phase:
+    """One gait phase [start, end): which feet touch the ground."""
+
+    start: float
+    end: float
+    contact: tuple[bool, bool]   # (left, right)
+    stance: int                  # anchoring foot (-1 before the first step: both)
+    index: int                   # 0 initial double stance, then 1, 2, ... alternating SS/DS
+
+
+class GaitSchedule:
+    """Phases of the walking gait on the absolute gait clock ``t >= 0``."""
+
+    def __init__(self, settings: GaitSettings | None = None):
+        self.settings = settings or GaitSettings()
+
+    def phase(self, t: float) -> Phase:
+        s = self.settings
+        if t < s.t_start:
+            return Phase(0.0, s.t_start, (True, True), -1, 0)
+        cycle = s.t_ss + s.t_ds
+        n = int(np.floor((t - s.t_start) / cycle + 1e-9))
+        t0 = s.t_start + n * cycle
+        stance = s.first_stance if n % 2 == 0 else 1 - s.first_stance
+        if t < t0 + s.t_ss - 1e-9:
+            contact = (stance == LEFT, stance == RIGHT)
+            return Phase(t0, t0 + s.t_ss, contact, stance, 1 + 2 * n)
+        return Phase(t0 + s.t_ss, t0 + cycle, (True, True), 1 - stance, 2 + 2 * n)
+
+    def knot_times(self, t: float, knots: int) -> np.ndarray:
+        """K + 1 knot times from ``t``: the current phase's remainder split evenly into
+        round(remainder / h) intervals (at least one), then the nominal h."""
+        h = self.settings.dt
+        ph = self.phase(t)
+        rem = ph.end - t
+        if rem < 1e-6:          # on a boundary: the next phase starts here
+            ph = self.phase(ph.end + 1e-9)
+            rem = ph.end - t
+        n0 = int(min(knots, max(1, round(rem / h))))
+        first = t + rem * np.arange(n0 + 1) / n0
+        rest = first[-1] + h * np.arange(1, knots - n0 + 1)
+        return np.concatenate([first, rest])
+
+    def contacts(self, times: np.ndarray) -> np.ndarray:
+        """(len(times), 4) contact flags per point (left toe, left heel, right toe, right heel)
+        of the phase that starts at or contains each time."""
+        out = np.zeros((len(times), 4), bool)
+        for k, t in enumerate(times):
+            c = self.phase(t + 1e-9).contact
+            out[k] = (c[0], c[0], c[1], c[1])
+        return out
+
+    def swing_fraction(self, times: np.ndarray) -> np.ndarray:
+        """(len(times), 2) progress in [0, 1] of each foot's swing (NaN when in stance)."""
+        out = np.full((len(times), 2), np.nan)
+        for k, t in enumerate(times):
+            ph = self.phase(t + 1e-9)
+            for foot in (LEFT, RIGHT):
+                if not ph.contact[foot]:
+                    out[k, foot] = (t - ph.start) / (ph.end - ph.start)
+        return out
+
+    def anchor_time(self, t: float) -> tuple[int, float]:
+        """(anchor foot, time origin of 8.25) for a solve at time ``t``: the foot carrying
+        the current (in double stance: the coming) single stance and the middle of that
+        single stance. Before the first step, and through the first step (walking starts
+        from rest over the feet), (-1 = both feet, the start of walking)."""
+        s = self.settings
+        ph = self.phase(t)
+        if ph.index <= 2:
+            return -1, s.t_start
+        ss_start = ph.end if all(ph.contact) else ph.start
+        return ph.stance, ss_start + s.t_ss / 2
+
+
+@dataclass(frozen=True)
+class NominalPose:
+    """q*, lambda*, u* of eq. 8.24 in the transcription's order.
+
+    ``lambda_h`` (2: left, right rod), ``lambda_c`` (12: points x (x, y, z)), ``u`` (10
+    motors, left then right).
+    """
+
+    q: np.ndarray
+    lambda_h: np.ndarray
+    lambda_c: np.ndarray
+    u: np.ndarray
+
+    def stance_references(self, contact: np.ndarray, motor_side: np.ndarray):
+        """(lambda_h, lambda_c, u) references per knot for contact flags (n, 4):
+        nominal in double stance, twice the stance leg's share and zero on the swing leg
+        in single stance, zero in flight."""
+        n = contact.shape[0]
+        feet = contact[:, [0, 2]]                           # (n, 2) foot in contact
+        count = feet.sum(1)
+        scale = np.where(count[:, None] > 0, feet * 2.0 / np.maximum(count, 1)[:, None], 0.0)
+        lh = self.lambda_h[None, :] * scale                  # rod force follows its leg's load
+        lc = (self.lambda_c.reshape(4, 3)[None] * scale[:, [0, 0, 1, 1], None]).reshape(n, 12)
+        u = self.u[None, :] * scale[:, motor_side]
+        return lh, lc, u
+
+
+class TerrainDistance:
+    """Signed distance to a union of (yawed) boxes, its gradient, and surface heights.
+
+    Built from anything with ``.boxes`` (``center``, ``size``, ``yaw``). The distance of
+    a box is exact (Euclidean outside, minus the depth inside); the union takes the
+    nearest box, so the gradient is that box's (piecewise smooth, exact where defined).
+    """
+
+    def __init__(self, terrain):
+        boxes = list(terrain.boxes)
+        if not boxes:
+            raise ValueError("terrain: needs at least one box")
+        self.center = np.array([b.center for b in boxes], float)       # (B, 3)
+        self.half = np.array([b.size for b in boxes], float) / 2
+        yaw = np.array([b.yaw for b in boxes], float)
+        self.cos, self.sin = np.cos(yaw), np.sin(yaw)
+        self.top = self.center[:, 2] + self.half[:, 2]
+
+    def _local(self, p):
+        d = p[:, None, :] - self.center[None]                           # (P, B, 3)
+        x = self.cos * d[..., 0] + self.sin * d[..., 1]
+        y = -self.sin * d[..., 0] + self.cos * d[..., 1]
+        return np.stack([x, y, d[..., 2]], -1)
+
+    def distance(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """(phi (P,), grad (P, 3)) for points (P, 3)."""
+        p = np.atleast_2d(np.asarray(points, float))
+        loc = self._local(p)
+        d = np.abs(loc) - self.half                                     # (P, B, 3)
+        pos = np.maximum(d, 0.0)
+        out = np.sqrt((pos ** 2).sum(-1))
+        inside = np.minimum(d.max(-1), 0.0)
+        phi = out + inside
+        j = phi.argmin(1)
+        rows = np.arange(len(p))
+        dj, locj, outj = d[rows, j], loc[rows, j], out[rows, j]
+        g = np.where(outj[:, None] > 0, np.maximum(dj, 0) / np.maximum(outj, 1e-12)[:, None],
+                     np.eye(3)[dj.argmax(1)])
+        g = g * np.where(locj >= 0, 1.0, -1.0)
+        c, s = self.cos[j], self.sin[j]
+        grad = np.stack([c * g[:, 0] - s * g[:, 1], s * g[:, 0] + c * g[:, 1], g[:, 2]], -1)
+        return phi[rows, j], grad
+
+    def height_under(self, points) -> np.ndarray:
+        """Top height of the highest box whose footprint holds each point's xy (the
+        nearest box in xy when none does)."""
+        p = np.atleast_2d(np.asarray(points, float))
+        loc = self._local(p)
+        d = np.abs(loc[..., :2]) - self.half[None, :, :2]
+        over = (d <= 1e-9).all(-1)
+        tops = np.where(over, self.top[None], -np.inf).max(1)
+        gap = np.sqrt((np.maximum(d, 0) ** 2).sum(-1)).argmin(1)
+        return np.where(np.isfinite(tops), tops, self.top[gap])
+
+
+def clearance_profile(fraction: np.ndarray, height: float) -> np.ndarray:
+    """Desired swing clearance phi_des over swing progress s: height * sin(pi s) (zero at
+    lift-off and touchdown), zero in stance (NaN fraction)."""
+    s = np.nan_to_num(fraction, nan=0.0)
+    return np.where(np.isnan(fraction), 0.0, height * np.sin(np.pi * np.clip(s, 0, 1)))
+
+
+def base_path(times: np.ndarray, anchor_xy: np.ndarray, t_anchor: float, velocity,
+              height: float, ground: float, from_rest: bool) -> np.ndarray:
+    """(n, 3) pelvis position references of eq. 8.25 (see the module docstring); with
+    ``from_rest`` the path waits at the anchor until ``t_anchor``."""
+    v = np.asarray(velocity, float)
+    dt = times - t_anchor
+    if from_rest:
+        dt = np.maximum(dt, 0.0)
+    xy = np.asarray(anchor_xy, float)[None, :] + dt[:, None] * v[None, :]
+    return np.column_stack([xy, np.full(len(times), ground + height)])
+
+
+__all__ = ["GaitSettings", "GaitSchedule", "Phase", "NominalPose", "TerrainDistance",
+           "clearance_profile", "base_path", "LEFT", "RIGHT"]
