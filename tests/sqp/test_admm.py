@@ -94,3 +94,18 @@ def test_bad_inputs_give_statuses():
     a = Admm()
     with pytest.raises(ValueError, match="weights"):
         a.setup(p, weights=np.ones((3, 2)))
+
+
+def test_reused_admm_equals_fresh_on_changed_data():
+    """One Admm over a sequence with the same groups but new H, f: equal to fresh solves."""
+    rng = np.random.default_rng(21)
+    p0 = problem(rng)
+    a = Admm()
+    for k in range(8):
+        M = rng.standard_normal(p0.H.shape) * (0.1 if k % 2 else 0.0)
+        p = MiqpProblem(p0.H + M @ M.T, p0.f + rng.normal(0, 1, p0.f.shape), p0.A, p0.lA, p0.uA,
+                        None, None, p0.groups)
+        a.setup(p)
+        r, ref = a.solve(), solve_admm(p)
+        assert r.status is ref.status and list(r.assignment) == list(ref.assignment)
+        assert np.allclose(r.x, ref.x, atol=1e-9)

@@ -130,3 +130,66 @@ def test_timing_helper_reports_missing_solver(monkeypatch):
     t = time_miqp_solvers([random_footstep_miqp(rng, 2, 4)], ["bnb", "gurobi"])
     assert t["bnb"].total.shape == (1,) and np.isfinite(t["bnb"].objective[0])
     assert not t["gurobi"].available and "not available" in t["gurobi"].message
+
+
+def _fresh(p, settings=None):
+    return solve_miqp(p, "bnb", settings)
+
+
+def test_setup_cache_never_returns_stale_results():
+    """One solver over a sequence that keeps the Group objects but changes H, f, bounds and
+    rows equals a fresh solver on every instance (the caches key on identity, not on value)."""
+    rng = np.random.default_rng(11)
+    base = random_footstep_miqp(rng, 2, 8)
+    solver = BranchAndBound()
+    for k in range(12):
+        H, f, lb, ub = base.H.copy(), base.f.copy(), base.lb.copy(), base.ub.copy()
+        if k % 4 != 0:  # k % 4 == 0 repeats H exactly: the eigen cache hits
+            M = rng.standard_normal(H.shape) * 0.01
+            H += M @ M.T
+        f += rng.normal(0, 1.0, f.shape)
+        i = base.groups[0].index[0]
+        lb[i], ub[i] = base.lb[i] + rng.uniform(0, 0.1), base.ub[i] - rng.uniform(0, 0.1)
+        A = base.A + (rng.normal(0, 1e-3, base.A.shape) if k % 3 == 0 else 0.0)
+        p = MiqpProblem(H, f, A, base.lA, base.uA, lb, ub, base.groups)
+        solver.setup(p)
+        r, ref = solver.solve(), _fresh(p)
+        assert r.status is ref.status and np.allclose(r.x, ref.x, atol=1e-9), k
+        assert list(r.assignment) == list(ref.assignment)
+
+
+def test_cache_follows_changed_regions_and_index():
+    """Same solver, new region objects (or the same regions on other variables): new rows."""
+    rng = np.random.default_rng(12)
+    p = random_instance(rng, 2, 3)
+    solver = BranchAndBound()
+    solver.setup(p)
+    solver.solve()
+    moved = tuple(Region(r.A, r.b + 0.3, r.Aeq, r.beq) for r in p.groups[0].regions)
+    swapped = (Group(p.groups[0].index, moved), p.groups[1])
+    other = (Group(p.groups[1].index, p.groups[0].regions), Group(p.groups[0].index, p.groups[1].regions))
+    for groups in (swapped, other, p.groups):
+        q = MiqpProblem(p.H, p.f, p.A, p.lA, p.uA, p.lb, p.ub, groups)
+        solver.setup(q)
+        r, ref = solver.solve(), solve_miqp(q, "brute_force")
+        assert same(r, ref), (r.objective, ref.objective)
+
+
+def test_consecutive_ticks_equal_fresh_solves():
+    """Closed-loop shape: the same groups tuple tick after tick, slowly drifting cost."""
+    rng = np.random.default_rng(13)
+    p0 = random_footstep_miqp(rng, 2, 10)
+    solver = BranchAndBound()
+    f = p0.f.copy()
+    for _ in range(15):
+        f += rng.normal(0, 0.5, f.shape)
+        p = MiqpProblem(p0.H, f.copy(), p0.A, p0.lA, p0.uA, p0.lb, p0.ub, p0.groups)
+        solver.setup(p)
+        r, ref = solver.solve(), _fresh(p)
+        assert r.status is ref.status and abs(r.objective - ref.objective) <= 1e-9 * max(1, abs(ref.objective))
+
+
+def test_regions_are_immutable():
+    r = Region(np.eye(2), np.ones(2))
+    with pytest.raises(ValueError):
+        r.b[0] = 5.0
