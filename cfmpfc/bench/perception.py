@@ -112,8 +112,8 @@ def main(args: argparse.Namespace) -> int:
 
 
 def _print_stages(stages: dict) -> None:
-    print("\nmedian stage times, ms (S3 pipeline = inpaint + segment + decompose + plane_fit)")
-    keys = ("inpaint", "segment", "decompose", "plane_fit", "total", "total_cpu")
+    print("\nmedian stage times, ms (total = inpaint + segment + decompose + plane_fit + footholds)")
+    keys = ("inpaint", "segment", "decompose", "plane_fit", "footholds", "total", "total_cpu")
     print(f"{'scene':11s} {'method':11s} " + " ".join(f"{k:>9s}" for k in keys))
     for scene, methods in stages.items():
         for method, st in methods.items():

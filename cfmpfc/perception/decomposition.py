@@ -28,9 +28,9 @@ class DecompositionSettings:
 
     concavity: float = 0.25        # m, ACD concavity limit d
     min_area: float = 0.05         # m^2
-    simplify_px: float = 1.0       # Douglas-Peucker tolerance on the outlines, cells
-    whittle_px: float = 0.5        # vertices this close to the hull need no cut, cells
-    max_vertices: int = 8          # per foothold (fewer MPFC constraints)
+    simplify_px: float = 1.5       # Douglas-Peucker tolerance on the outlines, cells
+    whittle_px: float = 1.0        # vertices this close to the hull need no cut, cells
+    max_vertices: int = 6          # per foothold (fewer MPFC constraints)
     min_safe_fraction: float = 0.99
     max_footholds: int = 40
 
@@ -177,12 +177,13 @@ def convex_pieces(mask: np.ndarray, origin, resolution: float,
     return pieces[: s.max_footholds]
 
 
-def fit_footholds(pieces: list[np.ndarray], height: np.ndarray, origin,
-                  resolution: float) -> FootholdSet:
+def fit_planes(pieces: list[np.ndarray], height: np.ndarray, origin,
+               resolution: float) -> list[tuple]:
     """Lift vertices onto the height layer and fit a plane through them (section 6.2).
 
     The plane is the least-squares ``z = g . (x, y) + z0`` through the lifted vertices;
-    the halfspaces are the polygon's vertical edge planes.
+    the halfspaces are the polygon's vertical edge planes. Returns H-form tuples
+    ``(normal, offset, A, c)``.
     """
     out = []
     for P in pieces:
@@ -192,14 +193,26 @@ def fit_footholds(pieces: list[np.ndarray], height: np.ndarray, origin,
             continue
         M = np.column_stack([P[good], np.ones(np.count_nonzero(good))])
         sol, *_ = np.linalg.lstsq(M, z[good], rcond=None)
-        normal = np.array([-sol[0], -sol[1], 1.0])
         N, c = edge_normals(P)
-        A = np.column_stack([N, np.zeros(len(N))])
+        out.append((np.array([-sol[0], -sol[1], 1.0]), float(sol[2]),
+                    np.column_stack([N, np.zeros(len(N))]), c))
+    return out
+
+
+def to_footholds(planes: list[tuple]) -> FootholdSet:
+    """The controller's value objects; degenerate or too steep planes are skipped."""
+    out = []
+    for normal, offset, A, c in planes:
         try:
-            out.append(ConvexFoothold.from_hform(normal, sol[2], A, c))
+            out.append(ConvexFoothold.from_hform(normal, offset, A, c))
         except ValueError:
-            continue  # degenerate or too steep: not a foothold
+            continue
     return FootholdSet(out)
+
+
+def fit_footholds(pieces: list[np.ndarray], height: np.ndarray, origin,
+                  resolution: float) -> FootholdSet:
+    return to_footholds(fit_planes(pieces, height, origin, resolution))
 
 
 def coverage(footholds, origin, shape, resolution: float) -> np.ndarray:

@@ -1,7 +1,8 @@
 """Elevation map in, footholds out, never an exception (thesis fig. 6.1).
 
 ``Pipeline`` runs inpaint -> segmentation -> convex decomposition -> plane fit and
-times each stage. The segmentation is S3 or a plane-segmentation baseline (anything
+times each stage ("footholds" is the construction of the ``ConvexFoothold`` value
+objects, which the terrain layer owns). The segmentation is S3 or a plane-segmentation baseline (anything
 with ``segment(elevation, resolution, origin) -> result with .mask and .height``). Bad
 input (no finite cell, tiny maps, wrong types) or an internal failure gives a status and
 the previous foothold set (or an empty one), as the control loop expects.
@@ -13,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cfmpfc.perception.decomposition import DecompositionSettings, convex_pieces, fit_footholds
+from cfmpfc.perception.decomposition import DecompositionSettings, convex_pieces, fit_planes, to_footholds
 from cfmpfc.perception.inpaint import inpaint
 from cfmpfc.perception.s3 import S3, S3Settings
 from cfmpfc.terrain import FootholdSet
@@ -90,9 +91,11 @@ class Pipeline:
         if self.decompose:
             pieces = convex_pieces(seg.mask, origin, resolution, self.decomposition)
             t3 = time.perf_counter()
-            footholds = fit_footholds(pieces, seg.height, origin, resolution)
+            planes = fit_planes(pieces, seg.height, origin, resolution)
             t4 = time.perf_counter()
-            timings["decompose"], timings["plane_fit"] = t3 - t2, t4 - t3
+            footholds = to_footholds(planes)
+            t5 = time.perf_counter()
+            timings["decompose"], timings["plane_fit"], timings["footholds"] = t3 - t2, t4 - t3, t5 - t4
         timings["total"] = time.perf_counter() - t0
         timings["total_cpu"] = time.thread_time() - c0  # immune to other processes' load
         self._last = footholds

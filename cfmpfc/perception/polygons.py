@@ -56,11 +56,21 @@ def convex_hull_indices(points: np.ndarray) -> np.ndarray:
 def edge_normals(poly: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Outward unit normals ``N`` and offsets ``c`` of a CCW convex polygon: ``N x <= c``."""
     e = _next(poly) - poly
-    n = np.column_stack([e[:, 1], -e[:, 0]])
-    length = np.linalg.norm(n, axis=1)
+    n = np.empty_like(e)
+    n[:, 0], n[:, 1] = e[:, 1], -e[:, 0]
+    length = np.hypot(n[:, 0], n[:, 1])
     keep = length > _EPS
-    n = n[keep] / length[keep, None]
-    return n, np.einsum("ij,ij->i", n, poly[keep])
+    if not keep.all():
+        n, length, poly = n[keep], length[keep], poly[keep]
+    n /= length[:, None]
+    return n, np.einsum("ij,ij->i", n, poly)
+
+
+def is_convex(poly: np.ndarray) -> bool:
+    """Whether a CCW polygon turns left (or goes straight) at every vertex."""
+    e = _next(poly) - poly
+    en = _next(e)
+    return bool(np.all(e[:, 0] * en[:, 1] - e[:, 1] * en[:, 0] >= -1e-12))
 
 
 def clip(poly: np.ndarray, a: np.ndarray, b: float) -> np.ndarray:
@@ -130,12 +140,17 @@ def make_cut(vertices: np.ndarray, i: int, a0: np.ndarray, tol: float = 5e-3,
 
 
 def whittle(vertices: np.ndarray, tol: float = 1e-9) -> np.ndarray:
-    """Convex polygon inside the hull of ``vertices`` with no vertex in its interior.
+    """Convex polygon inside ``vertices`` (a simple CCW polygon), after algorithm 1.
 
-    A vertex less than ``tol`` inside the boundary counts as on it: with outlines
-    simplified to about a cell, cutting for shallower notches only costs time.
+    Algorithm 1 stops once no vertex lies in the interior of the result; a vertex less
+    than ``tol`` inside counts as on the boundary (with outlines simplified to about a
+    cell, cutting for shallower notches only costs time). For pieces that are far from
+    convex an edge can still cross the result with both ends outside it, so a last
+    pass cuts along any such edge: the result is then inside the polygon.
     """
     V = np.asarray(vertices, float)
+    if len(V) >= 3 and is_convex(V):
+        return V
     P = V[convex_hull_indices(V)]
     if len(P) < 3:
         return np.zeros((0, 2))
@@ -153,7 +168,34 @@ def whittle(vertices: np.ndarray, tol: float = 1e-9) -> np.ndarray:
         N, c = edge_normals(P)
         slack = c[None, :] - V @ N.T
         inside = slack.min(axis=1) > tol
+    for _ in range(len(V)):
+        k = _deepest_crossing(P, V, max(tol, 1e-9))
+        if k < 0:
+            break
+        a, b = V[k], V[(k + 1) % len(V)]
+        n = np.array([b[1] - a[1], a[0] - b[0]])  # outward normal of a CCW edge
+        n /= np.linalg.norm(n)
+        P = clip(P, n, float(n @ a))
+        if len(P) < 3:
+            return np.zeros((0, 2))
     return P
+
+
+def _deepest_crossing(P: np.ndarray, V: np.ndarray, tol: float) -> int:
+    """Index of the polygon edge running longest through the interior of P, or -1."""
+    N, c = edge_normals(P)
+    A, B = V, _next(V)
+    D = B - A
+    num = (c - tol)[None, :] - A @ N.T         # (edges, faces): N.(A + t D) <= c - tol
+    den = D @ N.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = num / den
+    t_in = np.max(np.where(den < 0, t, 0.0), axis=1)
+    t_out = np.min(np.where(den > 0, t, 1.0), axis=1)
+    blocked = np.any((den == 0) & (num < 0), axis=1)
+    length = np.where(blocked, 0.0, (t_out - t_in)) * np.linalg.norm(D, axis=1)
+    k = int(np.argmax(length))
+    return k if length[k] > tol else -1
 
 
 def reduce_vertices(poly: np.ndarray, max_vertices: int, min_turn: float = 1e-4) -> np.ndarray:
