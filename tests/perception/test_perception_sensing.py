@@ -37,8 +37,7 @@ def test_noise_free_rays_land_on_the_terrain():
     assert np.all(on_floor | on_curb | on_riser)
     assert np.all(world[on_curb, 0] >= 1.0 - 1e-6) and np.all(world[on_floor, 0] <= 1.0 + 1e-6)
     # pixels see what a pinhole would: the centre ray meets the ground 1/tan(60 deg) ahead
-    centre = QUIET.directions()[:, 0] ** 2 + QUIET.directions()[:, 1] ** 2
-    k = int(np.argmin(centre))
+    k = int(np.argmax(pts[:, 2] / np.linalg.norm(pts, axis=1)))  # closest to the optical axis
     assert world[k, 0] == pytest.approx(1.0 / np.tan(np.radians(60)), abs=0.03)
 
 
