@@ -132,6 +132,7 @@ class Admm:
     def __init__(self, settings: AdmmSettings | None = None):
         self.settings = settings or AdmmSettings()
         self._cache, self._proj_cache = SetupCache(), {}
+        self._default_w = np.asarray(self.settings.weights, float)
 
     def setup(self, problem: MiqpProblem, weights=None) -> None:
         """``weights``: optional (G, d) array overriding the settings' diagonal per group."""
@@ -145,11 +146,15 @@ class Admm:
             if not red.cq.consistent:
                 self._bad = (MiqpStatus.INFEASIBLE, "equality rows inconsistent")
             else:
-                if weights is None:
-                    W = [np.asarray(s.weights, float)] * len(problem.groups)
+                if weights is None:  # the settings' weights are validated positive already
+                    w = self._default_w
+                    W = [w] * len(problem.groups)
+                    bad = any(len(grp.index) != w.shape[0] for grp in problem.groups)
                 else:
                     W = [np.asarray(weights[g], float) for g in range(len(problem.groups))]
-                if any(w.shape != (len(grp.index),) or np.any(w <= 0) for w, grp in zip(W, problem.groups)):
+                    bad = any(w.shape != (len(grp.index),) or np.any(w <= 0)
+                              for w, grp in zip(W, problem.groups))
+                if bad:
                     raise ValueError("weights: one positive diagonal per group of the group's size")
                 self._W = W
                 self._Hx = None  # x-update Hessian, built on the first iteration that needs it
