@@ -34,8 +34,7 @@ def _prev(a: np.ndarray) -> np.ndarray:
 
 def signed_area(poly: np.ndarray) -> float:
     x, y = poly[:, 0], poly[:, 1]
-    nx, ny = _next(x), _next(y)
-    return 0.5 * float(x @ ny - y @ nx)
+    return 0.5 * float(x[:-1] @ y[1:] - x[1:] @ y[:-1] + x[-1] * y[0] - x[0] * y[-1])
 
 
 def ccw(poly: np.ndarray) -> np.ndarray:
@@ -74,19 +73,18 @@ def is_convex(poly: np.ndarray) -> bool:
 
 
 def clip(poly: np.ndarray, a: np.ndarray, b: float) -> np.ndarray:
-    """The convex polygon intersected with the halfplane ``a . x <= b``."""
+    """The convex polygon intersected with the halfplane ``a . x <= b`` (vectorised)."""
     s = poly @ a - b
-    if np.all(s <= 0):
+    keep = s <= 0
+    if keep.all():
         return poly
-    out = []
-    m = len(poly)
-    for k in range(m):
-        p, q, sp, sq = poly[k], poly[(k + 1) % m], s[k], s[(k + 1) % m]
-        if sp <= 0:
-            out.append(p)
-        if (sp < 0 < sq) or (sq < 0 < sp):
-            out.append(p + (q - p) * (sp / (sp - sq)))
-    return np.array(out) if len(out) >= 3 else np.zeros((0, 2))
+    nxt, s_next = _next(poly), _next(s)
+    cross = ((s < 0) & (s_next > 0)) | ((s > 0) & (s_next < 0))
+    t = np.where(cross, s, 0.0) / np.where(cross, s - s_next, 1.0)
+    X = poly + (nxt - poly) * t[:, None]
+    pts = np.stack((poly, X), axis=1)             # (n, 2, 2): vertex k, then its edge's cut
+    out = pts[np.column_stack((keep, cross))]
+    return out if len(out) >= 3 else np.zeros((0, 2))
 
 
 # -- whittling (algorithms 1 and 2) -------------------------------------------------------
@@ -169,7 +167,7 @@ def whittle(vertices: np.ndarray, tol: float = 1e-9) -> np.ndarray:
         slack = c[None, :] - V @ N.T
         inside = slack.min(axis=1) > tol
     for _ in range(len(V)):
-        k = _deepest_crossing(P, V, max(tol, 1e-9))
+        k = _crossing_edge(P, V, max(tol, 1e-9))
         if k < 0:
             break
         a, b = V[k], V[(k + 1) % len(V)]
@@ -181,21 +179,31 @@ def whittle(vertices: np.ndarray, tol: float = 1e-9) -> np.ndarray:
     return P
 
 
-def _deepest_crossing(P: np.ndarray, V: np.ndarray, tol: float) -> int:
-    """Index of the polygon edge running longest through the interior of P, or -1."""
+def _crossing_edge(P: np.ndarray, V: np.ndarray, tol: float) -> int:
+    """An edge of the polygon V that passes through the interior of the convex P, or -1.
+
+    Separating-axis test: an edge misses the interior if both its ends are beyond one
+    face of P, or if P lies on one side of the edge's line. Of the edges that cross,
+    the one reaching deepest into P is returned.
+    """
     N, c = edge_normals(P)
-    A, B = V, _next(V)
-    D = B - A
-    num = (c - tol)[None, :] - A @ N.T         # (edges, faces): N.(A + t D) <= c - tol
-    den = D @ N.T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = num / den
-    t_in = np.max(np.where(den < 0, t, 0.0), axis=1)
-    t_out = np.min(np.where(den > 0, t, 1.0), axis=1)
-    blocked = np.any((den == 0) & (num < 0), axis=1)
-    length = np.where(blocked, 0.0, (t_out - t_in)) * np.linalg.norm(D, axis=1)
-    k = int(np.argmax(length))
-    return k if length[k] > tol else -1
+    slack = c[None, :] - V @ N.T            # > 0: inside that face
+    beyond = slack <= tol
+    sep_face = np.any(beyond & np.concatenate((beyond[1:], beyond[:1])), axis=1)
+    if sep_face.all():
+        return -1
+    D = _next(V) - V
+    rel_x = P[None, :, 0] - V[:, None, 0]
+    rel_y = P[None, :, 1] - V[:, None, 1]
+    side = D[:, None, 0] * rel_y - D[:, None, 1] * rel_x  # > 0: P vertex left of the edge
+    scale = tol * np.hypot(D[:, 0], D[:, 1])[:, None]
+    sep_line = np.all(side >= -scale, axis=1) | np.all(side <= scale, axis=1)
+    crossing = ~(sep_face | sep_line)
+    if not crossing.any():
+        return -1
+    mid = V + 0.5 * D
+    depth = (c[None, :] - mid @ N.T).min(axis=1)
+    return int(np.flatnonzero(crossing)[np.argmax(depth[crossing])])
 
 
 def reduce_vertices(poly: np.ndarray, max_vertices: int, min_turn: float = 1e-4) -> np.ndarray:
@@ -216,19 +224,15 @@ def reduce_vertices(poly: np.ndarray, max_vertices: int, min_turn: float = 1e-4)
 def pocket_concavity(poly: np.ndarray, hull_idx: np.ndarray) -> np.ndarray:
     """Each vertex's distance to the hull edge (bridge) that closes its pocket."""
     n = len(poly)
-    conc = np.zeros(n)
     hs = np.sort(hull_idx)
-    for a, b in zip(hs, _next(hs)):
-        span = (b - a) % n
-        if span <= 1:
-            continue
-        idx = (a + np.arange(1, span)) % n
-        e = poly[b] - poly[a]
-        length = np.hypot(e[0], e[1])
-        if length < _EPS:
-            continue
-        rel = poly[idx] - poly[a]
-        conc[idx] = np.abs(rel[:, 0] * e[1] - rel[:, 1] * e[0]) / length
+    k = np.searchsorted(hs, np.arange(n), side="right") - 1  # -1: before the first
+    a = hs[k]                                             # wraps to the last one
+    b = hs[(k + 1) % len(hs)]
+    e = poly[b] - poly[a]
+    rel = poly - poly[a]
+    length = np.hypot(e[:, 0], e[:, 1])
+    conc = np.abs(rel[:, 0] * e[:, 1] - rel[:, 1] * e[:, 0]) / np.maximum(length, _EPS)
+    conc[hs] = 0.0
     return conc
 
 
@@ -282,7 +286,7 @@ def acd(poly: np.ndarray, concavity: float, max_pieces: int = 64) -> list[np.nda
         P = stack.pop()
         if len(P) < 3:
             continue
-        if len(out) + len(stack) >= max_pieces:
+        if len(out) + len(stack) >= max_pieces or is_convex(P):
             out.append(P)
             continue
         conc = pocket_concavity(P, convex_hull_indices(P))

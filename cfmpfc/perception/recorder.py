@@ -5,7 +5,8 @@ The recorder walks the simulated camera through a MuJoCo scene built from
 robot would have: forward motion, pelvis bobbing, sway, roll/pitch oscillation, impact
 jitter at every touchdown (which also throws the attitude and height estimate off for a
 tenth of a second) and a slow z drift of the estimate, which the stance-foot drift
-correction removes. It stores the raw fused maps (NaN = unknown) so benchmarks replay
+correction removes. On the undulating ground the foot also sinks in by a varying amount,
+as on grass, so the drift correction and the point cloud disagree (the thesis's Grass). It stores the raw fused maps (NaN = unknown) so benchmarks replay
 identical data. Files are ``.npz`` with heights as int16 millimetres (ample for the
 2.5 cm grid and a few mm of sensor noise), so a sequence takes about a megabyte.
 """
@@ -104,6 +105,7 @@ class SceneSpec:
     ground_z: float | None = None
     hfield: HeightField | None = None
     obstacles: int = 0
+    foot_sink: float = 0.0  # m, mean sinkage of the foot below the seen surface (grass)
 
 
 def scene_specs(seed: int = 0) -> dict[str, SceneSpec]:
@@ -116,7 +118,7 @@ def scene_specs(seed: int = 0) -> dict[str, SceneSpec]:
         "stones": SceneSpec(stepping_stones(rng(2), d_min=0.5), start_x=-0.9, ground_z=-0.6),
         "curb": SceneSpec(curb(0.12), start_x=-0.3),
         "undulating": SceneSpec(Terrain("undulating", (below,), goal_x=4.0), start_x=-0.5,
-                                hfield=undulating_field(rng(3))),
+                                hfield=undulating_field(rng(3)), foot_sink=0.02),
         "obstacles_standing": SceneSpec(flat(), start_x=0.0, speed=0.0, obstacles=3),
         "obstacles_walking": SceneSpec(flat(), start_x=-0.5, speed=0.3, obstacles=3),
     }
@@ -134,6 +136,7 @@ class Gait:
     height: float = 0.95
     drift_rate: float = 0.006      # m/s of estimate z drift
     walk_after: float = 1.0        # s of standing before walking
+    foot_sink: float = 0.0         # m: on grass the foot stands below what the camera sees
 
     def __post_init__(self):
         self._jitter = {}
@@ -157,10 +160,12 @@ class Gait:
         phase = (t - k * T) / T
         if k not in self._jitter:  # the impact shakes the robot and fools the estimator
             self._jitter[k] = (self.rng.normal(0.0, [0.004, np.radians(0.6), np.radians(0.6)]),
-                               self.rng.normal(0.0, [0.004, np.radians(0.8), np.radians(0.8)]))
+                               self.rng.normal(0.0, [0.004, np.radians(0.8), np.radians(0.8)]),
+                               self.foot_sink * self.rng.uniform(0.5, 1.5))
         decay = np.exp(-(t - k * T) / 0.03)
         jz, jr, jp = self._jitter[k][0] * decay
         ez, er, ep = self._jitter[k][1] * np.exp(-(t - k * T) / 0.1)
+        sink = self._jitter[k][2]
         z = max(stance[2], nxt[2] - 0.05) + self.height + 0.015 * np.cos(2 * np.pi * phase) + jz
         y = 0.03 * np.sin(np.pi * t / T)
         roll = 0.025 * np.sin(np.pi * t / T) + jr
@@ -175,7 +180,8 @@ class Gait:
         prev = self.foot(k - 1, ground)
         swing = prev + (nxt - prev) * phase
         swing[2] += 0.1 * np.sin(np.pi * phase)
-        return true, (est_att, est_xyz), stance + np.array([0.0, 0.0, drift]), (stance, swing), drift
+        stance_est = stance + np.array([0.0, 0.0, drift - sink])
+        return true, (est_att, est_xyz), stance_est, (stance, swing), drift
 
 
 def record(name: str, spec: SceneSpec, duration: float = 5.0, rate: float = 30.0, seed: int = 0,
@@ -186,7 +192,7 @@ def record(name: str, spec: SceneSpec, duration: float = 5.0, rate: float = 30.0
     scene = build_scene(spec.terrain, ground_z=spec.ground_z, hfield=spec.hfield, legs=True,
                         obstacles=obstacles)
     cam = DepthSensor(scene, sensor, rng)
-    gait = Gait(spec.start_x, spec.speed, rng)
+    gait = Gait(spec.start_x, spec.speed, rng, foot_sink=spec.foot_sink)
     ground = lambda xy: scene.height_at(xy)  # noqa: E731
     emap = ElevationMap(mapping or MappingSettings(), (spec.start_x, 0.0))
     n = int(round(duration * rate))
