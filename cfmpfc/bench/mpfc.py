@@ -48,20 +48,16 @@ def record_instances(seeds, d_min: float, horizon: int, solver: str, progress=No
 
 def time_admm(pairs, weights=(0.3, 1.0, 0.3)) -> dict:
     """ADMM (m = 0) with the controller's own projector, split into core and projection."""
+    from cfmpfc.control.mpfc import footstep_projector
     from cfmpfc.sqp.admm import Admm, AdmmSettings
 
     admm = Admm(AdmmSettings(weights=tuple(weights)))
     W = np.diag(np.sqrt(weights))
     total, projection = [], []
     for data, tick in pairs:
-        def project(g, point, tick=tick):
-            q = np.array(point, float)
-            z = tick.footholds.height_at(q[:2])
-            q[2] = z if np.isfinite(z) else tick.p_stance[2]
-            return tick.footholds.project(q, W)
         t0 = time.perf_counter()
         admm.setup(data)
-        result = admm.solve(project)
+        result = admm.solve(footstep_projector(tick.footholds, tick.p_stance[2], W))
         total.append(time.perf_counter() - t0)
         projection.append(result.timings.get("projection", np.nan))
     return {"total": np.array(total), "projection": np.array(projection)}

@@ -183,6 +183,21 @@ class MpfcController:
         return out
 
 
+def footstep_projector(footholds: FootholdSet, fallback_height: float, W: np.ndarray):
+    """ADMM's set-membership step for ALIP MPFC: all footsteps onto the footholds (eq. 8.9).
+
+    ALIP MPFC leaves footstep heights free in the relaxation (nothing costs them), so the
+    height compared is the terrain's under each point (the stance foot's where there is
+    none) rather than the relaxed value.
+    """
+    def project(points):
+        Q = np.array(points, float)
+        z = footholds.heights_at(Q)
+        Q[:, 2] = np.where(np.isfinite(z), z, fallback_height)
+        return footholds.project_many(Q, W)
+    return project
+
+
 def _make_solver(settings: ControllerSettings):
     """A callable ``(problem data, tick) -> result with .ok and .x`` for the chosen solver."""
     name = settings.solver
@@ -194,16 +209,8 @@ def _make_solver(settings: ControllerSettings):
         W = np.diag(np.sqrt(settings.admm_weight))
 
         def solve_admm(data, tick):
-            def project(g, point):
-                # ALIP MPFC leaves footstep heights free in the relaxation (no cost on them),
-                # so the height compared in the projection is the terrain's under the point
-                # (or the stance foot's where there is none), not the relaxed value.
-                q = np.array(point, float)
-                z = tick.footholds.height_at(q[:2])
-                q[2] = z if np.isfinite(z) else tick.p_stance[2]
-                return tick.footholds.project(q, W)
             admm.setup(data)
-            result = admm.solve(project)
+            result = admm.solve(footstep_projector(tick.footholds, tick.p_stance[2], W))
             return result if result.status is miqp.MiqpStatus.SOLVED else None
         return solve_admm
     solver = miqp.make_miqp_solver(SOLVERS[name])

@@ -1,8 +1,9 @@
 """Thesis Algorithm 3 (appendix C): ADMM on "convex QP + per-group set membership", then polish.
 
 The problem data is the MIQP's (``MiqpProblem``: a convex QP plus groups with region lists);
-the set-membership step is a caller-supplied projector ``project(g, point) -> (z, region)``,
-so this engine never needs to know what a region is physically (the MPFC layer projects onto
+the set-membership step is a caller-supplied projector ``project(points) -> (zs, regions)``
+taking every group's point at once (``points[g]`` belongs to group g; a vectorised caller
+projects all footsteps in one call), so this engine never needs to know what a region is physically (the MPFC layer projects onto
 a union of footholds in its weighted norm).  ``region_projector`` is a generic default that
 projects exactly onto the problem's own regions.
 
@@ -28,7 +29,7 @@ from cfmpfc.sqp.bnb import ReducedMiqp, SetupCache
 from cfmpfc.sqp.miqp import MiqpProblem, MiqpStatus, _check
 from cfmpfc.sqp.qp import QpStatus, daqp_status
 
-Projector = Callable[[int, np.ndarray], tuple]
+Projector = Callable[[list], tuple]  # points per group -> (projected points, region indices)
 
 
 @dataclass(frozen=True)
@@ -96,8 +97,11 @@ def region_projector(problem: MiqpProblem, weights=(0.3, 1.0, 0.3), cache: dict 
         per_group[g] = hit[1]
     H = np.diag(D)
 
-    def project(g: int, p: np.ndarray):
-        regs = per_group[g]
+    def project(points):
+        out = [_project_one(per_group[g], np.asarray(p, float)) for g, p in enumerate(points)]
+        return [z for z, _ in out], [i for _, i in out]
+
+    def _project_one(regs, p):
         lbs = []
         for A, b, lo, se, inv, ne in regs:
             if A.shape[0] == 0:
@@ -207,14 +211,14 @@ class Admm:
             if flag not in (1, 2):
                 return self._fail(daqp_status(flag), "x-update QP", t0, t_init)
             xs = self._groups_at(v)
-            zs = [np.asarray(project(g, xs[g] + ws[g])[0], float) for g in range(G)]
+            zs = [np.asarray(z, float) for z in project([x + w for x, w in zip(xs, ws)])[0]]
             t_proj += time.perf_counter() - t2
             ws = [u + x - z for u, x, z in zip(ws, xs, zs)]
             res.append(float(np.sqrt(sum((x - z) @ (w * (x - z)) for x, z, w in zip(xs, zs, self._W)))))
         # convex restriction of the final x, then polish
         t1 = time.perf_counter()
         xs = self._groups_at(v)
-        assign = tuple(int(project(g, xs[g])[1]) for g in range(G))
+        assign = tuple(int(i) for i in project(xs)[1])
         t2 = time.perf_counter()
         t_proj += t2 - t1
         if min(assign, default=0) < 0:

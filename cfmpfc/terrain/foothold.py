@@ -299,6 +299,16 @@ class FootholdSet:
         """Horizontal distance from a point to every foothold (0 inside), vectorised."""
         if not self.footholds:
             return np.zeros(0)
+        a, d, starts, rows, rhs, row_starts = self._stacked()
+        q = np.asarray(xy, float)[:2]
+        t = np.clip(np.einsum("ij,ij->i", q - a, d) / np.einsum("ij,ij->i", d, d), 0.0, 1.0)
+        edge = np.linalg.norm(a + t[:, None] * d - q, axis=1)
+        dist = np.minimum.reduceat(edge, starts)
+        inside = np.maximum.reduceat(rows @ q - rhs, row_starts) <= 0.0
+        return np.where(inside, 0.0, dist)
+
+    def _stacked(self) -> tuple:
+        """All footholds' edges and unit rows stacked (built once): vectorised queries."""
         if self._edges is None:
             a = [f._verts2 for f in self.footholds]
             starts = np.cumsum([0] + [len(v) for v in a[:-1]])
@@ -308,13 +318,7 @@ class FootholdSet:
             rhs = np.concatenate([f._c2 / np.linalg.norm(f._A2, axis=1) for f in self.footholds])
             row_starts = np.cumsum([0] + [len(f._c2) for f in self.footholds[:-1]])
             self._edges = (a_all, d_all, starts, rows, rhs, row_starts)
-        a, d, starts, rows, rhs, row_starts = self._edges
-        q = np.asarray(xy, float)[:2]
-        t = np.clip(np.einsum("ij,ij->i", q - a, d) / np.einsum("ij,ij->i", d, d), 0.0, 1.0)
-        edge = np.linalg.norm(a + t[:, None] * d - q, axis=1)
-        dist = np.minimum.reduceat(edge, starts)
-        inside = np.maximum.reduceat(rows @ q - rhs, row_starts) <= 0.0
-        return np.where(inside, 0.0, dist)
+        return self._edges
 
     def near(self, point, radius: float, max_count: int | None = None) -> tuple["FootholdSet", list[int]]:
         """Footholds within ``radius`` (horizontal distance) of ``point``, closest first.
@@ -377,8 +381,7 @@ class FootholdSet:
         key = WtW.tobytes()
         if self._proj is not None and self._proj[0] == key:
             return self._proj[1]
-        self.distances_xy(np.zeros(2))  # stacks the edges on first use
-        a, d, edge_starts, rows, rhs, row_starts = self._edges
+        a, d, edge_starts, rows, rhs, row_starts = self._stacked()
         n = np.array([f.normal for f in self.footholds])
         b = np.array([f.offset for f in self.footholds])
         k = len(self.footholds)
@@ -409,19 +412,21 @@ class FootholdSet:
 
     def height_at(self, xy, margin: float = 0.0) -> float:
         """Height of the highest foothold under the horizontal point (NaN if none)."""
+        return float(self.heights_at(np.asarray(xy, float)[None, :2], margin)[0])
+
+    def heights_at(self, xy, margin: float = 0.0) -> np.ndarray:
+        """:meth:`height_at` for several points at once, ``(P, 2) -> (P,)``."""
+        Q = np.atleast_2d(np.asarray(xy, float))[:, :2]
         if not self.footholds:
-            return float("nan")
-        q = np.asarray(xy, float)[:2]
-        self.distances_xy(q)  # stacks the rows on first use
-        _, _, _, rows, rhs, row_starts = self._edges
-        inside = np.maximum.reduceat(rows @ q - rhs, row_starts) <= -margin + 1e-12
-        if not inside.any():
-            return float("nan")
+            return np.full(len(Q), np.nan)
+        _, _, _, rows, rhs, row_starts = self._stacked()
+        inside = np.maximum.reduceat(Q @ rows.T - rhs, row_starts, axis=1) <= -margin + 1e-12
         if self._heights is None:
             n = np.array([f.normal for f in self.footholds])
             self._heights = (-n[:, :2] / n[:, 2:3], np.array([f.offset for f in self.footholds]) / n[:, 2])
         g, z0 = self._heights
-        return float(np.max((z0 + g @ q)[inside]))
+        z = np.where(inside, z0 + Q @ g.T, -np.inf).max(axis=1)
+        return np.where(np.isfinite(z), z, np.nan)
 
     def to_list(self) -> list[dict]:
         return [f.to_dict() for f in self.footholds]

@@ -38,7 +38,7 @@ def test_m0_is_solve_project_polish(seed):
     # the same three steps with an independent QP solver
     relaxed = QpProblem(p.H, p.f, np.vstack([p.A]), p.lA, p.uA)
     x0 = make_qp_solver("proxsuite", relaxed, eps_abs=1e-11).solve().x
-    assign = [proj(g, x0[list(grp.index)])[1] for g, grp in enumerate(p.groups)]
+    assign = list(proj([x0[list(grp.index)] for grp in p.groups])[1])
     ref = make_qp_solver("proxsuite", p.with_assignment(assign), eps_abs=1e-11).solve()
     assert r.status is MiqpStatus.SOLVED
     assert list(r.assignment) == assign
@@ -85,7 +85,7 @@ def test_bad_inputs_give_statuses():
     r = solve_admm(pin)
     assert r.status is MiqpStatus.INFEASIBLE and r.x is None
     # a projector that finds nothing
-    r = solve_admm(p, lambda g, z: (z, -1))
+    r = solve_admm(p, lambda zs: (zs, [-1] * len(zs)))
     assert r.status is MiqpStatus.INFEASIBLE
     with pytest.raises(ValueError, match="rho"):
         AdmmSettings(rho=0)
