@@ -40,12 +40,7 @@ def plot_run(terrain, run, path: str | Path, title: str = "") -> Path:
     allv = np.vstack([f.vertices[:, :2] for f in terrain.surfaces])
     ax.set_xlim(allv[:, 0].min() - 0.2, allv[:, 0].max() + 0.2)
     ax.set_ylim(allv[:, 1].min() - 0.2, allv[:, 1].max() + 0.2)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def plot_success_rates(curves: dict[str, tuple[list, list]], path: str | Path, xlabel: str,
@@ -60,9 +55,14 @@ def plot_success_rates(curves: dict[str, tuple[list, list]], path: str | Path, x
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    return save_figure(fig, path)
+
+
+def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:
+    """Write a figure (creating its folder) and release it."""
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
