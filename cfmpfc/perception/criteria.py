@@ -105,12 +105,20 @@ class RoughnessCriterion:
 
 
 class MaskCriterion:
-    """A fixed score image (e.g. a semantic 'do not step here' mask), resized to the map."""
+    """A fixed score image (e.g. a semantic 'do not step here' mask) of the map's shape.
+
+    S3 hands criteria its map padded by the same number of cells on every side; the
+    scores are then padded alike (edge values). Other shapes are resized.
+    """
 
     def __init__(self, scores: np.ndarray):
         self.scores = np.clip(np.asarray(scores, np.float32), 0.0, 1.0)
 
     def __call__(self, elevation: np.ndarray, resolution: float) -> np.ndarray:
-        if self.scores.shape != elevation.shape:
-            return cv2.resize(self.scores, elevation.shape[::-1], interpolation=cv2.INTER_NEAREST)
-        return self.scores
+        if self.scores.shape == elevation.shape:
+            return self.scores
+        d0 = elevation.shape[0] - self.scores.shape[0]
+        d1 = elevation.shape[1] - self.scores.shape[1]
+        if d0 == d1 and d0 > 0 and d0 % 2 == 0:
+            return np.pad(self.scores, d0 // 2, mode="edge")
+        return cv2.resize(self.scores, elevation.shape[::-1], interpolation=cv2.INTER_NEAREST)

@@ -134,9 +134,15 @@ class S3:
         e = e - ref  # filters in float32 keep sub-millimetre detail near zero
         if s.median_px > 1 and min(e.shape) >= s.median_px:
             e = cv2.medianBlur(e, s.median_px)
+        # continue the map linearly past its border (point reflection), so that the
+        # filters see no fake crease or ridge there as the map moves
+        pad = min(int(np.ceil(3 * s.log_sigma_px)) + s.inclination_window_px // 2 + 1, min(e.shape) - 1)
+        ep = np.pad(e, pad, mode="reflect", reflect_type="odd") if pad > 0 else e
+        inner = (slice(pad, pad + e.shape[0]), slice(pad, pad + e.shape[1]))
         score = None
         for criterion in self.criteria:
-            c = np.asarray(criterion(e, resolution), np.float32)
+            c = np.asarray(criterion(ep, resolution), np.float32)
+            c = c[inner] if c.shape == ep.shape else c
             score = c.copy() if score is None else score * c
         m = len(self.criteria)
         if m == 2:
