@@ -89,6 +89,7 @@ class WholeBodyMpc:
             q[3:7] /= np.linalg.norm(q[3:7])
             v = np.asarray(v, float)
             nlp = self.nlp
+            duals = None
             if self._z is None:
                 rough = nlp.pack(np.tile(q, (nlp.K + 1, 1)), np.tile(v, (nlp.K + 1, 1)),
                                  np.zeros((nlp.K, 12)), np.zeros((nlp.K, 2)),
@@ -99,8 +100,11 @@ class WholeBodyMpc:
             else:
                 guess = nlp.shift(self.plan, t)
                 nlp.update(t, q, v, guess)
+                if self.solver.duals is not None:
+                    passed = int(np.searchsorted(self.plan.times, t + 1e-9) - 1)
+                    duals = nlp.shift_duals(self.solver.duals, passed)
             t1 = time.perf_counter()
-            res = self.solver.solve(guess, iterations or self.settings.iterations)
+            res = self.solver.solve(guess, iterations or self.settings.iterations, duals)
             if not res.status.ok and res.status is not SqpStatus.LINE_SEARCH_FAILED:
                 return MpcTick("solver_failed", self.plan, res, self.plan is not None,
                                f"SQP: {res.status.value} {res.message}".strip(),

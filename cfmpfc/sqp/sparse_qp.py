@@ -162,11 +162,14 @@ class FixedPatternQp:
             self._qp.update(**kw, update_preconditioner=True)
         self._setup_s = time.perf_counter() - t0
 
-    def solve(self) -> QpResult:
+    def solve(self, y0: np.ndarray | None = None) -> QpResult:
+        """Solve; ``y0`` replaces the dual warm start (e.g. shifted multipliers)."""
         t0 = time.perf_counter()
         try:
             if self.settings.backend == "osqp":
-                if self.settings.warm_start and not self.settings.warm_start_primal:
+                if y0 is not None:
+                    self._osqp.warm_start(x=np.zeros(self.n), y=np.asarray(y0, float))
+                elif self.settings.warm_start and not self.settings.warm_start_primal:
                     self._osqp.warm_start(x=np.zeros(self.n))
                 r = self._osqp.solve(raise_error=False)
                 import osqp

@@ -32,7 +32,7 @@ from typing import Protocol
 import numpy as np
 import scipy.sparse as sp
 
-from cfmpfc.sqp.qp import QpStatus
+from cfmpfc.sqp.qp import QpResult, QpStatus
 from cfmpfc.sqp.sparse_qp import FixedPatternQp, SparseQpSettings
 
 
@@ -131,8 +131,8 @@ class SqpSettings:
 
     max_iter: int = 20
     tol_violation: float = 1e-6   # max |constraint violation| for convergence
-    tol_step: float = 1e-5        # max |beta d| for convergence
-    tol_cost: float = 1e-9        # relative cost change for convergence
+    tol_step: float = 1e-5        # max |beta d| for convergence, or ...
+    tol_cost: float = 1e-8        # ... relative cost change for convergence
     regularization: float = 1e-8  # eps on the Gauss-Newton Hessian's diagonal
     qp: SparseQpSettings = field(default_factory=SparseQpSettings.real_time)
     line_search: LineSearchSettings = field(default_factory=LineSearchSettings)
@@ -262,6 +262,7 @@ class SqpSolver:
         self.A, self._aperm = _csc_map(s.con_rows, s.con_cols, (s.n_con, s.n_step))
         self._g = np.zeros(s.n_step)
         self.qp: FixedPatternQp | None = None
+        self.duals: np.ndarray | None = None     # last QP's multipliers
 
     @property
     def qp_size(self) -> dict:
@@ -290,17 +291,29 @@ class SqpSolver:
         P = P + sp.triu(P, 1).T
         return P.tocsc(), q.copy(), self.A.copy(), l.copy(), u.copy()
 
-    def _qp_solve(self, Px, q, Ax, l, u):
-        if self.qp is None:
-            self.qp = FixedPatternQp(self.P, q, self.A, l, u, self.settings.qp)
-        else:
-            self.qp.update(Px=Px, q=q, Ax=Ax, l=l, u=u)
-        return self.qp.solve()
+    def _qp_solve(self, Px, q, Ax, l, u, y0=None):
+        """Never raises: crossed bounds are an infeasible QP, a backend that refuses the
+        data is a numerical error."""
+        if np.any(l > u):
+            return QpResult(QpStatus.INFEASIBLE, None, None, np.inf, 0, {}, "bounds")
+        try:
+            if self.qp is None:
+                self.qp = FixedPatternQp(self.P, q, self.A, l, u, self.settings.qp)
+            else:
+                self.qp.update(Px=Px, q=q, Ax=Ax, l=l, u=u)
+        except Exception as exc:  # noqa: BLE001 - reported as a status
+            self.qp = None
+            return QpResult(QpStatus.NUMERICAL_ERROR, None, None, np.inf, 0,
+                            {"error": str(exc)}, self.settings.qp.backend)
+        return self.qp.solve(y0)
 
     # -- the loop -------------------------------------------------------------------
-    def solve(self, z0: np.ndarray, max_iter: int | None = None) -> SqpResult:
-        """Iterate from z0; ``max_iter=1`` is one real-time iteration. Never raises on
-        bad numbers: a non-finite z0 or evaluation gives INVALID_INPUT."""
+    def solve(self, z0: np.ndarray, max_iter: int | None = None,
+              duals: np.ndarray | None = None) -> SqpResult:
+        """Iterate from z0; ``max_iter=1`` is one real-time iteration. ``duals``: a guess
+        of the constraint multipliers (OSQP sign convention) for the first QP, e.g. the
+        previous tick's shifted in time. Never raises on bad numbers: a non-finite z0 or
+        evaluation gives INVALID_INPUT."""
         st = self.settings
         max_iter = st.max_iter if max_iter is None else int(max_iter)
         t_start = time.perf_counter()
@@ -329,7 +342,11 @@ class SqpSolver:
             cost, theta, theta_inf = vals.cost(), float(np.linalg.norm(viol)), float(viol.max(initial=0))
             Px, q, Ax, l, u = self._assemble(vals)
             t1 = time.perf_counter()
-            res = self._qp_solve(Px, q, Ax, l, u)
+            y0 = duals if (it == 0 and duals is not None and len(duals) == len(l)
+                           and np.all(np.isfinite(duals))) else None
+            res = self._qp_solve(Px, q, Ax, l, u, y0)
+            if res.y is not None:
+                self.duals = res.y
             t2 = time.perf_counter()
             tim["setup"] += t1 - t0
             tim["solve"] += t2 - t1

@@ -15,11 +15,10 @@ because none of them knows about the NLP:
   gradient (the swing-foot clearance cost 8.16) and the height of the surface under a
   point (touchdown).
 
-Floating-base path (8.25): the thesis anchors the pelvis reference at the current stance
-foot, ``p_stance(q_0) + [t v_x, t v_y +- l/2, H]``. We take the time origin ``t`` at the
-middle of that foot's single stance (the instant the pelvis passes over it in a symmetric
-gait), so the reference is continuous from one step to the next instead of jumping back
-to the foot at every touchdown. Before the first step both feet anchor at their midpoint.
+Floating-base path (8.25): anchored at the current stance foot with the time origin at
+the solve, ``p_stance(q_0) + [t v_x, t v_y +- l/2, H]`` (in double stance the stance foot
+is the one that just landed). Before the first step both feet anchor at their midpoint and
+the path waits until walking starts.
 """
 from __future__ import annotations
 
@@ -130,15 +129,12 @@ class GaitSchedule:
 
     def anchor_time(self, t: float) -> tuple[int, float]:
         """(anchor foot, time origin of 8.25) for a solve at time ``t``: the foot carrying
-        the current (in double stance: the coming) single stance and the middle of that
-        single stance. Before the first step, and through the first step (walking starts
-        from rest over the feet), (-1 = both feet, the start of walking)."""
-        s = self.settings
+        the current (in double stance: the coming) single stance, and ``t`` itself, as in
+        the thesis. Before the first step: (-1 = both feet, the start of walking)."""
         ph = self.phase(t)
-        if ph.index <= 2:
-            return -1, s.t_start
-        ss_start = ph.end if all(ph.contact) else ph.start
-        return ph.stance, ss_start + s.t_ss / 2
+        if ph.index == 0:
+            return -1, self.settings.t_start
+        return ph.stance, t
 
 
 @dataclass(frozen=True)

@@ -79,13 +79,16 @@ class CostWeights:
     quat_T: tuple = (5.0, 5.0, 10.0)
     v_T: tuple = (1.0, 1.0, 1.0, 4.0, 4.0, 2.0) + (1.0,) * 12
     swing: float = 4000.0           # Q_psi, table D.1
+    foothold: float = 0.0           # touchdown target (not in 8.15; see WholeBodyNlp)
 
     def __post_init__(self):
         for name, n in (("q", 19), ("quat", 3), ("v", 18), ("lam", 14), ("u", 10),
                         ("q_T", 19), ("quat_T", 3), ("v_T", 18)):
             object.__setattr__(self, name, _weights(f"CostWeights.{name}", getattr(self, name), n))
-        if not (np.isfinite(self.swing) and self.swing >= 0):
-            raise ValueError(f"CostWeights.swing: expected >= 0, got {self.swing!r}")
+        for name in ("swing", "foothold"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+                raise ValueError(f"CostWeights.{name}: expected >= 0, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -381,6 +384,13 @@ class WholeBodyNlp:
         self.r_swing = res.add(4 * K, np.concatenate(rr), np.concatenate(rc))
         self._swing_gather = np.concatenate([(4 * j + i) * nv + self._pos_cols[i]
                                              for j in range(K) for i in range(4)])
+        foot_cols = [np.union1d(self._pos_cols[2 * f], self._pos_cols[2 * f + 1]) for f in range(2)]
+        rr = [np.full(len(foot_cols[f]), 4 * j + 2 * f + a) for j in range(K) for f in range(2)
+              for a in range(2)]
+        rc = [self.DQ[j + 1][foot_cols[f]] for j in range(K) for f in range(2) for a in range(2)]
+        self.r_foot = res.add(4 * K, np.concatenate(rr), np.concatenate(rc))
+        self._foot_gather = np.concatenate([(4 * j + 2 * f + a) * nv + foot_cols[f] for j in range(K)
+                                            for f in range(2) for a in range(2)])
         # dense scatter of the kin Jacobian's position rows: buffer index -> (j, i, axis, col)
         sel = (kr >= POS0) & (kc < nv)
         self._kin_pos_src = (np.arange(kin.knots)[:, None] * len(kr) + np.flatnonzero(sel)[None]).ravel()
@@ -426,6 +436,7 @@ class WholeBodyNlp:
         self.c_fric = con.add(20 * K, frows, fcols)
         self._fric_M = np.zeros((5, 3))
         self._fric_M[fr, fc] = self._fric_vals
+        self._dual_src = self._dual_shift_map(con.n)
         rr, rc = res.arrays()
         cr, cc = con.arrays()
         self.structure = NlpStructure(self.n_var, self.n_step, res.n, con.n, rr, rc, cr, cc)
@@ -435,6 +446,34 @@ class WholeBodyNlp:
         self._const_C[self.c_torque[1]] = 1.0
         self._const_C[self.c_fric[1]] = np.tile(self._fric_vals, 4 * K)
         self._init_C = np.r_[np.zeros(36), np.ones(nv - 6 + nv)]
+
+    def _dual_shift_map(self, n_con: int) -> np.ndarray:
+        """src with y_new = y_old[src] (src -1: zero) for a plan moved on by one knot."""
+        K, nt = self.K, self.nt
+        src = np.arange(n_con)
+
+        def shift(block, knots):
+            start, size = block[0].start, (block[0].stop - block[0].start) // knots
+            j = np.arange(knots * size) // size
+            r = np.arange(knots * size) % size
+            src[start:start + knots * size] = start + np.minimum(j + 1, knots - 1) * size + r
+
+        for block, knots in ((self.c_colloc, K), (self.c_dyn_full, nt), (self.c_kin, K),
+                             (self.c_joint, K), (self.c_torque, nt), (self.c_fric, K)):
+            shift(block, knots)
+        if hasattr(self, "c_dyn_pass"):
+            shift(self.c_dyn_pass, K - nt)
+            last = self.c_dyn_full[0].start + 18 * (nt - 1)
+            src[last:last + 18] = -1
+            src[last + self.fn.unactuated] = self.c_dyn_pass[0].start + np.arange(len(self.fn.unactuated))
+        return src
+
+    def shift_duals(self, y: np.ndarray, knots: int = 1) -> np.ndarray:
+        """Constraint multipliers of a plan moved on by ``knots`` knots (warm start)."""
+        y = np.asarray(y, float)
+        for _ in range(max(0, int(knots))):
+            y = np.where(self._dual_src >= 0, y[np.maximum(self._dual_src, 0)], 0.0)
+        return y
 
     def _nominal_pose(self) -> NominalPose:
         s, c = self.settings, self.cassie
@@ -499,6 +538,14 @@ class WholeBodyNlp:
         swinging = ~np.isnan(frac)[:, [0, 0, 1, 1]]
         self._phi_des = phi_des
         self._s_swing = np.where(swinging, np.sqrt(2 * wk[1:, None] * alpha[:, None] * w.swing), 0.0)
+        # touchdown target: half a stride ahead of the pelvis path, at the nominal width
+        td = contact[1:, [0, 2]] & ~contact[:-1, [0, 2]]                  # (K, 2) feet
+        stride = np.array(s.velocity) * (s.gait.t_ss + s.gait.t_ds) / 2
+        target = np.zeros((K, 2, 2))
+        for f, side in ((0, 1.0), (1, -1.0)):
+            target[:, f] = base[1:, :2] + stride + np.array([0.0, side * half])
+        self._foot_target = target.ravel()
+        self._s_foot = np.repeat(np.where(td, np.sqrt(2 * w.foothold), 0.0), 2, 1).ravel()
         # bounds
         lo, hi = self.lo, self.hi
         lo[:], hi[:] = -INF, INF
@@ -559,6 +606,8 @@ class WholeBodyNlp:
         psi = self._phi_des.ravel() - phi
         sw = self._s_swing.ravel() * (psi > 0)
         r[self.r_swing[0]] = sw * psi
+        mid = pos.reshape(K, 2, 2, 3).mean(2)[..., :2].ravel()             # toe-heel midpoints
+        r[self.r_foot[0]] = self._s_foot * (mid - self._foot_target)
         # constraints
         c[self.c_init[0]] = np.r_[pin.difference(self.model, self.q_init, Q[:, 0]),
                                   V[:, 0] - self.v_init]
@@ -584,6 +633,8 @@ class WholeBodyNlp:
         Jp[self._kin_pos_dst] = kj[self._kin_pos_src]
         rows = -(sw[:, None] * np.einsum("pa,pav->pv", grad, Jp.reshape(K * 4, 3, nv)))
         R[self.r_swing[1]] = rows.ravel()[self._swing_gather]
+        Jm = Jp.reshape(K, 2, 2, 3, nv).mean(2)[:, :, :2]                   # (K, foot, xy, nv)
+        R[self.r_foot[1]] = (self._s_foot[:, None] * Jm.reshape(K * 4, nv)).ravel()[self._foot_gather]
         Jd = pin.dDifference(self.model, self.q_init, Q[:, 0], pin.ARG1)
         C[self.c_init[1]] = np.r_[Jd[:6, :6].ravel(), np.ones(2 * nv - 6)]
         C[self.c_colloc[1]] = j1

@@ -1,0 +1,256 @@
+"""Whole-body NLP (8.18) and its controller: exact linearisation, a converged solution that
+Pinocchio's numeric dynamics agree with, a walking gait under real-time iterations, and
+statuses (never exceptions) on bad input."""
+import dataclasses
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from cfmpfc.control.whole_body_mpc import WholeBodyMpc, WholeBodyMpcSettings, plan_state
+from cfmpfc.models.cassie import load_cassie
+from cfmpfc.sqp.codegen import CodegenSettings
+from cfmpfc.sqp.sparse_qp import SparseQpSettings
+from cfmpfc.sqp.sqp import NlpValues, SqpSettings, SqpSolver, SqpStatus
+from cfmpfc.terrain import Box, Terrain, flat
+from cfmpfc.transcription.whole_body import (CostWeights, WholeBodyFunctions, WholeBodyNlp,
+                                             WholeBodySettings)
+
+
+@pytest.fixture(scope="session")
+def cassie():
+    return load_cassie()
+
+
+@pytest.fixture(scope="session")
+def settings(tmp_path_factory):
+    cache = tmp_path_factory.getbasetemp() / "wb-codegen"       # shared by the test files
+    return WholeBodySettings(codegen=CodegenSettings(flags=("-O0", "-fPIC", "-shared"),
+                                                     cache_dir=str(cache)))
+
+
+@pytest.fixture(scope="session")
+def functions(cassie, settings):
+    return WholeBodyFunctions(cassie, settings)
+
+
+@pytest.fixture(scope="session")
+def nlp(cassie, settings, functions):
+    return WholeBodyNlp(cassie, flat(), settings, functions)
+
+
+def standing_start(nlp, t=0.0):
+    q0, v0 = nlp.nominal.q.copy(), np.zeros(nlp.nv)
+    rough = nlp.pack(np.tile(q0, (nlp.K + 1, 1)), np.zeros((nlp.K + 1, nlp.nv)),
+                     np.zeros((nlp.K, 12)), np.zeros((nlp.K, 2)), np.zeros((nlp.nt, nlp.nu)))
+    nlp.update(t, q0, v0, rough)
+    z = nlp.reference_guess()
+    nlp.update(t, q0, v0, z)
+    return q0, v0, z
+
+
+def dense(structure, vals):
+    R = np.zeros((structure.n_res, structure.n_step))
+    C = np.zeros((structure.n_con, structure.n_step))
+    R[structure.res_rows, structure.res_cols] = vals.R
+    C[structure.con_rows, structure.con_cols] = vals.C
+    return R, C
+
+
+def test_settings_validate_and_name_the_field():
+    for kw, field in (({"knots": 1}, "knots"), ({"torque_knots": 40}, "torque_knots"),
+                      ({"mu": -0.1}, "mu"), ({"swing_decay": 1.5}, "swing_decay"),
+                      ({"velocity": (0.5,)}, "velocity"), ({"swing_height": 0.9}, "swing_height")):
+        with pytest.raises(ValueError, match=field):
+            WholeBodySettings(**kw)
+    with pytest.raises(ValueError, match="CostWeights.q"):
+        CostWeights(q=(1.0,) * 18)
+    with pytest.raises(ValueError, match="CostWeights.foothold"):
+        CostWeights(foothold=-1.0)
+
+
+def test_problem_layout(nlp, cassie):
+    s = nlp.structure
+    K, nt = nlp.K, nlp.nt
+    assert s.n_step == (K + 1) * 2 * cassie.nv + K * 14 + nt * cassie.nu
+    assert s.n_var == s.n_step + K + 1                     # one extra quaternion entry per knot
+    # full inverse dynamics while torques exist, the 8 unactuated rows afterwards
+    assert nlp.c_dyn_full[0].stop - nlp.c_dyn_full[0].start == 18 * nt
+    assert nlp.c_dyn_pass[0].stop - nlp.c_dyn_pass[0].start == 8 * (K - nt)
+    assert nlp.fn.unactuated.tolist() == [0, 1, 2, 3, 4, 5, cassie.v_index("left_ankle"),
+                                          cassie.v_index("right_ankle")]
+
+
+def test_compiled_functions_equal_casadi(functions):
+    rng = np.random.default_rng(3)
+    for fam in functions.families.values():
+        f = fam.jac.map(fam.knots)
+        args = [rng.normal(size=(f.size1_in(i), fam.knots)) for i in range(f.n_in())]
+        for a, (name, kind) in zip(args, fam.args):
+            if kind == "q":
+                a[3:7] /= np.linalg.norm(a[3:7], axis=0)
+            if name == "h":
+                a[:] = 0.05
+        ref = [np.asarray(ca_out.nonzeros()) for ca_out in f(*args)]
+        out = fam.call_jac(*args)
+        for x, y in zip(out, ref):
+            assert np.allclose(x, y, rtol=1e-10, atol=1e-10), fam.name
+
+
+def test_linearised_qp_equals_finite_differences(nlp, cassie):
+    """At a random iterate in single stance, R and C (hence the QP) match central
+    differences along every step direction, and the QP is the Gauss-Newton one."""
+    rng = np.random.default_rng(1)
+    standing_start(nlp, t=0.3)
+    z = nlp.reference_guess()
+    K = nlp.K
+    Q = z[nlp.zs[0]].reshape(K + 1, cassie.nq)
+    for k in range(K + 1):
+        Q[k] = pin.integrate(cassie.model, Q[k], 0.05 * rng.standard_normal(cassie.nv))
+    for sl, scale in zip(nlp.zs[1:], (0.2, 20.0, 20.0, 5.0)):
+        z[sl] += scale * rng.standard_normal(z[sl].size)
+    s = nlp.structure
+    vals = NlpValues.allocate(s)
+    nlp.evaluate(z, vals, True)
+    R, C = dense(s, vals)
+    plus, minus = NlpValues.allocate(s), NlpValues.allocate(s)
+    Rf, Cf = np.zeros_like(R), np.zeros_like(C)
+    eps = 1e-6
+    for j in range(s.n_step):
+        e = np.zeros(s.n_step)
+        e[j] = eps
+        nlp.evaluate(nlp.retract(z, e), plus, False)
+        nlp.evaluate(nlp.retract(z, -e), minus, False)
+        Rf[:, j] = (plus.r - minus.r) / (2 * eps)
+        Cf[:, j] = (plus.c - minus.c) / (2 * eps)
+    assert np.abs(R - Rf).max() <= 1e-6 * max(1.0, np.abs(Rf).max())
+    assert np.abs(C - Cf).max() <= 1e-6 * max(1.0, np.abs(Cf).max())
+    solver = SqpSolver(nlp, SqpSettings(regularization=1e-8))
+    P, q, A, l, u = solver.linearize(z)
+    assert np.allclose(P.toarray(), Rf.T @ Rf + 1e-8 * np.eye(s.n_step), atol=1e-6)
+    assert np.allclose(q, Rf.T @ vals.r, atol=1e-6)
+    assert np.allclose(A.toarray(), Cf, atol=1e-6 * np.abs(Cf).max())
+    assert np.allclose(l, vals.lo - vals.c) and np.allclose(u, vals.hi - vals.c)
+
+
+def pinocchio_dynamics_residual(cassie, q, v, a, lc, lh, u):
+    """M a + h - J_c' lambda_c - J_h' lambda_h - B u by pin.rnea with external forces."""
+    model, data = cassie.model, cassie.model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    fext = [pin.Force.Zero() for _ in range(model.njoints)]
+    for i, fid in enumerate(cassie.contact_frame_ids):
+        f = lc[3 * i:3 * i + 3]
+        p = data.oMf[fid].translation
+        joint = model.frames[fid].parentJoint
+        fext[joint] += data.oMi[joint].actInv(pin.Force(f, np.cross(p, f)))
+    tau = pin.rnea(model, data, q, v, a, fext)
+    return tau - cassie.phi_jacobian(q).T @ lh - cassie.B @ u
+
+
+def test_converged_solution_satisfies_pinocchio_dynamics_and_limits(nlp, cassie):
+    q0, v0, z = standing_start(nlp, t=0.0)
+    res = SqpSolver(nlp, SqpSettings(max_iter=20, qp=SparseQpSettings.accurate())).solve(z)
+    assert res.status is SqpStatus.CONVERGED, res.table()
+    assert res.iterations <= 20 and res.violation <= 1e-6
+    plan = nlp.unpack(res.z)
+    h = np.diff(plan.times)
+    mu = nlp.settings.mu
+    for k in range(nlp.K):
+        a = (plan.v[k + 1] - plan.v[k]) / h[k]
+        u = plan.u[k] if k < nlp.nt else np.zeros(cassie.nu)
+        r = pinocchio_dynamics_residual(cassie, plan.q[k], plan.v[k], a, plan.lambda_c[k],
+                                        plan.lambda_h[k], u)
+        rows = slice(None) if k < nlp.nt else nlp.fn.unactuated
+        assert np.abs(r[rows]).max() <= 1e-6, (k, np.abs(r[rows]).max())
+        f = plan.lambda_c[k].reshape(4, 3)
+        for i in range(4):
+            if plan.contact[k, i]:
+                assert f[i, 2] >= -1e-6
+                assert np.all(np.abs(f[i, :2]) <= mu / np.sqrt(2) * f[i, 2] + 1e-6)
+            else:
+                assert np.abs(f[i]).max() <= 1e-6
+    for k in range(1, nlp.K + 1):
+        assert np.all(plan.q[k, 7:] >= cassie.q_lower - 1e-6)
+        assert np.all(plan.q[k, 7:] <= cassie.q_upper + 1e-6)
+        assert np.abs(cassie.phi_jacobian(plan.q[k]) @ plan.v[k]).max() <= 1e-6
+        active = plan.contact[k]
+        if active.any():
+            vel = cassie.contact_jacobian(plan.q[k]) @ plan.v[k]
+            assert np.abs(vel.reshape(4, 3)[active]).max() <= 1e-5
+    assert np.all(np.abs(plan.u) <= cassie.u_limit + 1e-6)
+    assert np.allclose(plan.q[0], q0) and np.allclose(plan.v[0], v0)
+
+
+def rolling(cassie, functions, settings, terrain, ticks, qp):
+    nlp = WholeBodyNlp(cassie, terrain, settings, functions)
+    mpc = WholeBodyMpc(nlp, WholeBodyMpcSettings(sqp=SqpSettings(max_iter=1, qp=qp)))
+    q, v, t = nlp.nominal.q.copy(), np.zeros(cassie.nv), 0.0
+    tick = mpc.step(t, q, v, iterations=10)
+    log = []
+    for _ in range(ticks):
+        assert tick.status == "ok", tick.message
+        dt = tick.plan.times[1] - tick.plan.times[0]
+        q, v = plan_state(tick.plan, cassie.model, tick.plan.times[0] + dt)
+        t += dt
+        log.append((t, q.copy(), cassie.contact_positions(q)[:, 2]))
+        tick = mpc.step(t, q, v)
+    return nlp, mpc, log
+
+
+def test_real_time_iterations_walk(cassie, functions, settings):
+    """Rolling the state along the plan, one SQP iteration per tick: the feet alternate on
+    the schedule and the pelvis advances at the commanded speed (within 20 %)."""
+    walk = dataclasses.replace(settings, weights=CostWeights(foothold=10.0))
+    nlp, _, log = rolling(cassie, functions, walk, flat(), 40,
+                          SparseQpSettings.real_time(eps_abs=1e-4, eps_rel=1e-4, max_iter=4000))
+    times = np.array([e[0] for e in log])
+    x = np.array([e[1][0] for e in log])
+    z = np.array([e[2] for e in log])
+    gait = nlp.gait
+    for t, heights in zip(times, z):
+        contact = gait.phase(t + 1e-9).contact     # a boundary knot belongs to the next phase
+        for foot in (0, 1):
+            if contact[foot]:
+                assert heights[2 * foot:2 * foot + 2].max() < 0.015, (t, heights)
+    for start in (0.2, 0.6, 1.0, 1.4):       # every swing lifts its foot
+        during = (times > start + 0.1) & (times < start + 0.2)
+        foot = gait.phase(start + 0.01).contact.index(False)
+        assert z[during][:, 2 * foot].max() > 0.03, start
+    walking = times >= 0.6
+    speed = np.polyfit(times[walking], x[walking], 1)[0]
+    assert speed == pytest.approx(walk.velocity[0], rel=0.2)
+
+
+def test_bad_input_gives_a_status_not_an_exception(cassie, functions, settings):
+    nlp = WholeBodyNlp(cassie, flat(), settings, functions)
+    mpc = WholeBodyMpc(nlp)
+    q, v = nlp.nominal.q.copy(), np.zeros(cassie.nv)
+    bad = q.copy()
+    bad[9] = np.nan
+    tick = mpc.step(0.0, bad, v)
+    assert tick.status == "invalid_state" and "NaN" in tick.message and tick.plan is None
+    assert mpc.step(0.0, q, np.full(cassie.nv, np.inf)).status == "invalid_state"
+    assert mpc.step(np.nan, q, v).status == "invalid_state"
+    assert mpc.step(0.0, q[:5], v).status == "invalid_state"
+    out = q.copy()
+    out[7 + cassie.joint_names.index("left_knee")] = cassie.q_upper[3] + 0.3
+    tick = mpc.step(0.0, out, v)
+    assert tick.status == "joint_limits" and "left_knee" in tick.message
+    good = mpc.step(0.0, q, v)
+    assert good.status == "ok" and good.plan is not None
+    tick = mpc.step(0.05, bad, v)                  # keeps the previous plan and says so
+    assert tick.status == "invalid_state" and tick.used_previous_plan and tick.plan is good.plan
+
+
+def test_infeasible_qp_gives_a_status(cassie, functions, settings):
+    """A 1.5 m wall where the right foot must land: the touchdown rows cannot be met
+    within the joint limits, so the QP is infeasible -- reported, the old plan kept."""
+    wall = Terrain("wall", (Box([0.0, 0.0, -0.25], [4.0, 4.0, 0.5]),
+                            Box([0.0, -0.15, 0.75], [1.0, 0.2, 1.5])), goal_x=1.0)
+    nlp = WholeBodyNlp(cassie, wall, settings, functions)
+    mpc = WholeBodyMpc(nlp, WholeBodyMpcSettings(sqp=SqpSettings(
+        max_iter=1, qp=SparseQpSettings.accurate())))
+    tick = mpc.step(0.0, nlp.nominal.q.copy(), np.zeros(cassie.nv))
+    assert tick.status == "solver_failed", tick.message
+    assert tick.sqp is not None and tick.sqp.status is SqpStatus.QP_FAILED
+    assert tick.plan is None and not tick.used_previous_plan
