@@ -50,21 +50,19 @@ class DecompositionSettings:
 def open_holes(mask: np.ndarray) -> np.ndarray:
     """A copy of the uint8 mask with every hole slit open to its component's outline."""
     contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
-    if hierarchy is None:
+    if hierarchy is None or np.all(hierarchy[0][:, 3] < 0):
         return mask
     out = mask.copy()
-    hier = hierarchy[0]
-    for k, h in enumerate(hier):
+    for k, h in enumerate(hierarchy[0]):
         parent = h[3]
         if parent < 0:
             continue
-        hole = contours[k][:, 0, :].astype(np.float64)
-        outer = contours[parent][:, 0, :].astype(np.float64)
-        d2 = ((hole[:, None, :] - outer[None, :, :]) ** 2).sum(axis=2)
-        a, b = np.unravel_index(int(np.argmin(d2)), d2.shape)
-        pa = tuple(int(v) for v in hole[a])
-        pb = tuple(int(v) for v in outer[b])
-        cv2.line(out, pa, pb, 0, 1, lineType=4)
+        hole = contours[k][::3, 0, :].astype(np.float32)  # every 3rd cell is close enough
+        outer = contours[parent][:, 0, :].astype(np.float32)
+        d2 = ((hole[:, None, 0] - outer[None, :, 0]) ** 2 + (hole[:, None, 1] - outer[None, :, 1]) ** 2)
+        a, b = divmod(int(np.argmin(d2)), d2.shape[1])
+        cv2.line(out, (int(hole[a, 0]), int(hole[a, 1])), (int(outer[b, 0]), int(outer[b, 1])), 0, 1,
+                 lineType=4)
     return out
 
 
