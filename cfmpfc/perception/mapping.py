@@ -151,10 +151,17 @@ class ElevationMap:
     def integrate(self, points_sensor, rotation, translation, crop_boxes=()) -> str:
         """Fuse a cloud given in the sensor frame at pose ``(rotation, translation)``.
 
-        Returns a status: ``ok``, ``empty_cloud``, ``no_points_in_map``, ``subsampled``.
+        Returns a status: ``ok``, ``empty_cloud``, ``bad_cloud`` (not an (n, 3) array),
+        ``no_points_in_map``, ``subsampled``.
         """
         s = self.settings
-        pts = np.asarray(points_sensor, float).reshape(-1, 3) if np.size(points_sensor) else np.zeros((0, 3))
+        if points_sensor is None:
+            return "empty_cloud"
+        try:
+            pts = np.asarray(points_sensor, float)
+            pts = pts.reshape(-1, 3) if pts.size else np.zeros((0, 3))
+        except (TypeError, ValueError):
+            return "bad_cloud"
         status = "ok"
         pts = pts[np.all(np.isfinite(pts), axis=1)]
         if len(pts) > s.max_points:

@@ -100,3 +100,46 @@ class Pipeline:
         timings["total_cpu"] = time.thread_time() - c0  # immune to other processes' load
         self._last = footholds
         return PerceptionResult("ok", footholds, seg.mask, seg.height, origin, timings, pieces)
+
+
+class Perception:
+    """Point cloud and pose in, footholds out: the map and the pipeline together.
+
+    ``update`` moves the map with the robot, grows the variances, corrects the drift
+    from the stance foot, fuses the cloud and segments. A cloud that is empty, of the
+    wrong shape or unreadable leaves the map as it is and gives the previous footholds
+    with the mapping status; nothing raises.
+    """
+
+    def __init__(self, mapping=None, pipeline: Pipeline | None = None, center_xy=(0.0, 0.0)):
+        from cfmpfc.perception.mapping import ElevationMap, MappingSettings
+        self.map = ElevationMap(mapping or MappingSettings(), center_xy)
+        self.pipeline = pipeline or Pipeline()
+        self._last_xy = None
+
+    def update(self, points, rotation, translation, stance=None, dt: float = 1 / 30,
+               crop_boxes=()) -> PerceptionResult:
+        try:
+            t = np.asarray(translation, float).reshape(3)
+            R = np.asarray(rotation, float).reshape(3, 3)
+            if not (np.all(np.isfinite(t)) and np.all(np.isfinite(R))):
+                raise ValueError("pose is not finite")
+        except (TypeError, ValueError):
+            return self.pipeline._fail("bad_pose")
+        try:
+            moved = 0.0 if self._last_xy is None else float(np.linalg.norm(t[:2] - self._last_xy))
+            self._last_xy = t[:2].copy()
+            self.map.move_to(t[:2])
+            self.map.predict(dt, moved)
+            if stance is not None:
+                self.map.correct_drift(stance)
+            status = self.map.integrate(points, R, t, crop_boxes)
+        except Exception as exc:  # noqa: BLE001 - a bad cloud must not stop the robot
+            status = f"mapping_error: {type(exc).__name__}"
+        if status not in ("ok", "subsampled"):
+            result = self.pipeline._fail(status)
+            return result
+        result = self.pipeline.process(self.map.height, self.map.resolution, self.map.origin)
+        if status == "subsampled" and result.ok:
+            result.status = "ok_subsampled"
+        return result

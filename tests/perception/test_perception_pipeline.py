@@ -112,3 +112,20 @@ def test_coverage_iou_and_statistics():
     assert np.isnan(runtime_stats([])["median"])
     s = iou_stats([1.0, 0.5, np.nan])
     assert s["min"] == 0.5 and s["median"] == 0.75
+
+
+def test_perception_from_clouds_never_raises():
+    from cfmpfc.perception.pipeline import Perception
+    from cfmpfc.perception.mapping import MappingSettings
+    p = Perception(MappingSettings(max_points=2000))
+    rng = np.random.default_rng(0)
+    ground = np.column_stack([rng.uniform(-1, 1, 8000), rng.uniform(-1, 1, 8000), np.full(8000, -1.0)])
+    first = p.update(ground, np.eye(3), [0.0, 0.0, 1.0], stance=[0.0, 0.0, 0.0])
+    assert first.status == "ok_subsampled" and len(first.footholds) >= 1  # huge: subsampled
+    for bad, status in [(np.zeros((0, 3)), "empty_cloud"), (None, "empty_cloud"),
+                        (np.full((5, 3), np.inf), "empty_cloud"), ("junk", "bad_cloud"),
+                        (np.zeros((4, 2)), "bad_cloud")]:
+        r = p.update(bad, np.eye(3), [0.0, 0.0, 1.0])
+        assert r.status == status and r.footholds is first.footholds
+    assert p.update(ground, np.eye(3), [np.nan, 0.0, 1.0]).status == "bad_pose"
+    assert p.update(ground, "x", [0.0, 0.0, 1.0]).status == "bad_pose"
