@@ -260,22 +260,30 @@ def _inside(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
     return (np.count_nonzero(straddle & (x < xint), axis=1) % 2) == 1
 
 
-def _best_diagonal(poly: np.ndarray, r: int, conc: np.ndarray, limit: float) -> int | None:
+def _best_diagonal(poly: np.ndarray, r: int, conc: np.ndarray, limit: float,
+                   batch: int = 8) -> int | None:
+    """The cheapest valid cut from notch ``r``: short, and ending at another notch.
+
+    Candidates are tried cheapest first, a few at a time, so the (candidates x edges)
+    visibility test rarely runs on more than a handful.
+    """
     n = len(poly)
-    cand = np.array([s for s in range(n) if (s - r) % n not in (0, 1, n - 1)])
+    idx = np.arange(n)
+    gap = (idx - r) % n
+    cand = idx[(gap != 0) & (gap != 1) & (gap != n - 1)]
     if len(cand) == 0:
         return None
     p = poly[r]
+    dist = np.hypot(poly[cand, 0] - p[0], poly[cand, 1] - p[1])
+    cand = cand[np.argsort(dist / (1.0 + conc[cand] / max(limit, _EPS)), kind="stable")]
     A, B = poly, _next(poly)
-    ok = ~np.any(_crossings(p, poly[cand], A, B), axis=1)
-    mid = 0.5 * (p + poly[cand])
-    ok &= _inside(mid, poly)
-    if not np.any(ok):
-        return None
-    cand = cand[ok]
-    dist = np.linalg.norm(poly[cand] - p, axis=1)
-    cost = dist / (1.0 + conc[cand] / max(limit, _EPS))  # short cuts, to other notches
-    return int(cand[np.argmin(cost)])
+    for k in range(0, len(cand), batch):
+        chunk = cand[k:k + batch]
+        ok = ~np.any(_crossings(p, poly[chunk], A, B), axis=1)
+        ok &= _inside(0.5 * (p + poly[chunk]), poly)
+        if ok.any():
+            return int(chunk[np.argmax(ok)])
+    return None
 
 
 def acd(poly: np.ndarray, concavity: float, max_pieces: int = 64) -> list[np.ndarray]:
