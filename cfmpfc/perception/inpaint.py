@@ -47,14 +47,12 @@ def least_neighbouring_value(h: np.ndarray, bad: np.ndarray | None = None) -> np
     if bad is None:
         bad = ~np.isfinite(h)
     out = np.where(bad, np.inf, h).astype(np.float32)
-    todo = bad.copy()
-    for _ in range(sum(h.shape)):
-        if not todo.any():
-            break
+    for it in range(sum(h.shape)):
         low = cv2.erode(out, _KERNEL3, borderType=cv2.BORDER_REPLICATE)  # min filter
-        fill = todo & np.isfinite(low)
-        out[fill] = low[fill]
-        todo &= ~fill
-    if todo.any():  # disconnected leftovers (cannot happen with one finite cell)
-        out[todo] = np.min(out[~todo])
+        np.copyto(out, low, where=np.isinf(out))  # known cells keep their value
+        if it % 4 == 3 and not np.isinf(out).any():
+            break
+    left = np.isinf(out)
+    if left.any():  # disconnected leftovers (cannot happen with one finite cell)
+        out[left] = np.min(out[~left])
     return out
