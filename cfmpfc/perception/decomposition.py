@@ -169,10 +169,12 @@ def convex_pieces(mask: np.ndarray, origin, resolution: float,
                     break
             else:
                 continue
-            if len(P) >= 3 and abs(signed_area(P)) >= s.min_area:
-                pieces.append(P)
-    pieces.sort(key=lambda p: -abs(signed_area(p)))
-    return pieces[: s.max_footholds]
+            if len(P) >= 3:
+                area = abs(signed_area(P))
+                if area >= s.min_area:
+                    pieces.append((area, P))
+    pieces.sort(key=lambda ap: -ap[0])
+    return [P for _, P in pieces[: s.max_footholds]]
 
 
 def fit_planes(pieces: list[np.ndarray], height: np.ndarray, origin,
@@ -183,17 +185,29 @@ def fit_planes(pieces: list[np.ndarray], height: np.ndarray, origin,
     the halfspaces are the polygon's vertical edge planes. Returns H-form tuples
     ``(normal, offset, A, c)``.
     """
+    if not pieces:
+        return []
+    V = np.vstack(pieces)
+    z = grid.bilinear(height, origin, resolution, V)  # one lookup for all vertices
+    good = np.isfinite(z)
+    counts = np.array([len(P) for P in pieces])
+    starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
+    x, y = np.where(good, V[:, 0], 0.0), np.where(good, V[:, 1], 0.0)
+    zz, w = np.where(good, z, 0.0), good.astype(float)
+    sums = np.add.reduceat(np.column_stack([x * x, x * y, x * w, y * y, y * w, w,
+                                            x * zz, y * zz, zz]), starts, axis=0)
     out = []
-    for P in pieces:
-        z = grid.bilinear(height, origin, resolution, P)
-        good = np.isfinite(z)
-        if np.count_nonzero(good) < 3:
+    for k, P in enumerate(pieces):  # normal equations of z = g0 x + g1 y + z0
+        sxx, sxy, sx, syy, sy, n, sxz, syz, sz = sums[k]
+        if n < 3:
             continue
-        M = np.column_stack([P[good], np.ones(np.count_nonzero(good))])
-        sol, *_ = np.linalg.lstsq(M, z[good], rcond=None)
+        M = np.array([[sxx, sxy, sx], [sxy, syy, sy], [sx, sy, n]])
+        try:
+            g0, g1, z0 = np.linalg.solve(M, [sxz, syz, sz])
+        except np.linalg.LinAlgError:
+            continue
         N, c = edge_normals(P)
-        out.append((np.array([-sol[0], -sol[1], 1.0]), float(sol[2]),
-                    np.column_stack([N, np.zeros(len(N))]), c))
+        out.append((np.array([-g0, -g1, 1.0]), float(z0), np.column_stack([N, np.zeros(len(N))]), c))
     return out
 
 

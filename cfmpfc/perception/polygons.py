@@ -209,12 +209,13 @@ def _crossing_edge(P: np.ndarray, V: np.ndarray, tol: float) -> int:
 def reduce_vertices(poly: np.ndarray, max_vertices: int, min_turn: float = 1e-4) -> np.ndarray:
     """Drop vertices of a convex polygon, least area lost first; the result is inside it."""
     P = poly
+    tiny = min_turn * max(abs(signed_area(P)), _EPS)  # near-collinear vertices go too
     while len(P) > 3:
         prev, nxt = _prev(P), _next(P)
         tri = 0.5 * np.abs((P[:, 0] - prev[:, 0]) * (nxt[:, 1] - prev[:, 1])
                            - (P[:, 1] - prev[:, 1]) * (nxt[:, 0] - prev[:, 0]))
         k = int(np.argmin(tri))
-        if len(P) <= max_vertices and tri[k] > min_turn * max(abs(signed_area(P)), _EPS):
+        if len(P) <= max_vertices and tri[k] > tiny:
             break
         P = np.delete(P, k, axis=0)
     return P
