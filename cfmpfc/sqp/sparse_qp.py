@@ -31,7 +31,7 @@ class SparseQpSettings:
     backend: str = "osqp"
     eps_abs: float = 1e-3
     eps_rel: float = 1e-3
-    max_iter: int = 200
+    max_iter: int = 50
     polishing: bool = False
     rho: float = 0.1
     sigma: float = 1e-6

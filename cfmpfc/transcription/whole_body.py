@@ -23,7 +23,12 @@ Costs (8.15-8.17) are least-squares residuals ``r`` with J = 1/2 |r|^2, so the G
 Hessian R'R is exact for them: orientation error via the log map, q, v, lambda, u against
 the references (trapezoidal knot weights), the swing clearance alpha_k |max(0, phi_des -
 phi)|^2 against the terrain's signed distance phi (Jacobian grad(phi)' J_point, zero when
-clear), and the terminal cost folded into the last knot's weights.
+clear), and the terminal cost folded into the last knot's weights. One term is not in
+8.15: an optional touchdown target (``CostWeights.foothold``, default 0 = the thesis cost)
+pulling each landing foot half a stride ahead of the pelvis path. It stands in for the
+footstep variables of the cascaded problem (8.20, issue 5), without which nothing in the
+whole-body cost asks for a stride: with the thesis cost alone the gait walks at about 75 %
+of the commanded speed.
 
 Speed: every function family is one CasADi Function per knot, mapped over its knots, code
 generated once (cached) and called through `FastCall`; Jacobian nonzeros land in fixed
@@ -33,6 +38,12 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import hashlib
+import inspect
+import os
+import pathlib
+import pickle
+import sys
 import time
 from dataclasses import dataclass, field
 
@@ -190,10 +201,66 @@ class WholeBodyFunctions:
     def __init__(self, cassie, settings: WholeBodySettings):
         t0 = time.perf_counter()
         self.cassie, self.settings = cassie, settings
+        self.unactuated = np.flatnonzero(~cassie.B.any(1))
+        path = self._symbolic_cache_path()
+        self.families = self._load_symbolic(path)
+        if self.families is None:
+            self._build_symbolic()
+            self._save_symbolic(path)
+        self.symbolic_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        self.records = self._compile(settings.codegen)
+        self.build_s = time.perf_counter() - t0
+
+    # The SX construction (RNEA, Jacobians, CSE) costs seconds; its result only depends
+    # on the robot files, this code and the horizon, so it is cached next to the C code.
+    def _symbolic_cache_path(self):
+        cg = self.settings.codegen
+        if not cg.use_cache:
+            return None
+        c = self.cassie
+        h = hashlib.sha256()
+        for part in (ca.__version__.encode(), pathlib.Path(c.urdf_path).read_bytes(),
+                     repr(c.description).encode(), repr(c.settings).encode(),
+                     inspect.getsource(sys.modules[__name__]).encode(),
+                     inspect.getsource(SymbolicModel).encode(),
+                     f"{self.settings.knots},{self.settings.torque_knots}".encode()):
+            h.update(part)
+            h.update(b"\0")
+        return cg.resolved_cache_dir() / f"wb_symbolic-{h.hexdigest()[:24]}.pkl"
+
+    def _load_symbolic(self, path):
+        if path is None or not path.is_file():
+            return None
+        try:
+            data = pickle.loads(path.read_bytes())
+            fams = {}
+            for key, (name, knots, args, rows, fv, fj) in data.items():
+                fam = _Family(name, knots, args, rows, ca.Function.deserialize(fv),
+                              ca.Function.deserialize(fj))
+                sp = fam.jac.sparsity_out(1)
+                fam.pattern = (np.array(sp.row()), np.repeat(np.arange(sp.size2()),
+                                                              np.diff(sp.colind())))
+                fams[key] = fam
+            return fams
+        except Exception:  # noqa: BLE001 - a damaged entry is rebuilt
+            return None
+
+    def _save_symbolic(self, path):
+        if path is None:
+            return
+        data = {k: (f.name, f.knots, f.args, f.rows, f.value.serialize(), f.jac.serialize())
+                for k, f in self.families.items()}
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".tmp{os.getpid()}")
+        tmp.write_bytes(pickle.dumps(data))
+        os.replace(tmp, path)
+
+    def _build_symbolic(self):
+        cassie, settings = self.cassie, self.settings
         sym = SymbolicModel(cassie.model)
         nq, nv, nu = cassie.nq, cassie.nv, cassie.nu
         B = ca.DM(cassie.B)
-        self.unactuated = np.flatnonzero(~cassie.B.any(1))
         cids = list(cassie.contact_frame_ids)
         loops = list(cassie.loop_frame_ids)
 
@@ -264,10 +331,6 @@ class WholeBodyFunctions:
             self.families["dyn_pass"] = _make_family(
                 "wb_dyn_pass", K - nt, [("q", Q, nq), ("v", X, nv), ("v1", X, nv), ("lc", X, 12),
                                         ("lh", X, 2), ("h", "p", 1)], dyn_pass, sym)
-        self.symbolic_s = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        self.records = self._compile(settings.codegen)
-        self.build_s = time.perf_counter() - t0
 
     def _compile(self, cg: CodegenSettings):
         def one(fam: _Family):
@@ -321,7 +384,13 @@ class _Blocks:
 
 
 class WholeBodyNlp:
-    """The NLP (8.18) over a fixed knot structure; `update` sets the tick's numbers."""
+    """The NLP (8.18) over a fixed knot structure, in the `cfmpfc.sqp.sqp.Nlp` form.
+
+    Iterate ``z = [q_0..q_K | v_0..v_K | lambda_c | lambda_h | u]`` (883 numbers at K = 16),
+    step ``dz`` the same with dq in the tangent space (866). `update` sets one tick's
+    numbers (knot grid, schedule, references, weights, bounds); `evaluate` and `retract`
+    are what the SQP calls; `shift` and `shift_duals` give the next tick's warm start.
+    """
 
     def __init__(self, cassie, terrain, settings: WholeBodySettings | None = None,
                  functions: WholeBodyFunctions | None = None):

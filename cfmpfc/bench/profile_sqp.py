@@ -1,0 +1,211 @@
+"""Whole-body SQP iterations: time per subtask (thesis table 8.2), QP size and QP iterations.
+
+Scenarios: standing to walking on flat ground, and walking onto a 20 cm block. Each runs
+the whole-body MPC controller with one real-time SQP iteration per tick while the state
+is rolled forward along the plan by one knot per tick; the first (cold, 10-iteration) tick
+is reported apart. Subtasks: setup QP (NLP derivatives from the compiled functions plus
+Gauss-Newton/Jacobian assembly and the QP's numeric refresh), solve QP, line search
+(trial evaluations), total. Also: build time (warm or cold code cache), the floors of
+each subtask (compiled evaluation alone, assembly alone, OSQP refactorisation alone, time
+per OSQP iteration) and a solve to tolerance from the reference on flat ground.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+
+import numpy as np
+
+from cfmpfc.commands import write_json
+
+SUBTASKS = (("setup", "Setup QP"), ("solve", "Solve QP"), ("line_search", "Line search"),
+            ("total", "Total"))
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--ticks", type=int, default=60, help="real-time iterations per scenario")
+    p.add_argument("--scenarios", nargs="+", default=["flat", "block"],
+                   choices=["flat", "block"])
+    p.add_argument("--knots", type=int, default=16)
+    p.add_argument("--velocity", type=float, default=0.5, help="commanded speed [m/s]")
+    p.add_argument("--foothold", type=float, default=10.0,
+                   help="touchdown target weight (0: the thesis cost alone)")
+    p.add_argument("--qp-max-iter", type=int, default=None,
+                   help="OSQP iteration budget per real-time iteration (default: preset)")
+    p.add_argument("--qp-eps", type=float, default=None, help="OSQP eps_abs = eps_rel")
+    p.add_argument("--opt", default="-O1", help="C optimisation flag for generated code")
+    p.add_argument("--cache-dir", default=None, help="code cache (default: the user cache)")
+    p.add_argument("--no-tolerance-solve", action="store_true",
+                   help="skip the solve-to-tolerance run (slow with accurate OSQP)")
+    p.add_argument("--json", default=None, metavar="PATH", help="write the raw numbers")
+
+
+def stats(x) -> dict:
+    x = np.asarray(x, float)
+    return {"mean": float(x.mean()), "std": float(x.std()), "max": float(x.max()),
+            "min": float(x.min())}
+
+
+def _table(name: str, rows: dict) -> str:
+    head = f"{name:<10s}" + "".join(f"{label:>13s}" for _, label in SUBTASKS)
+    out = [head, "-" * len(head)]
+    for stat in ("mean", "std", "max", "min"):
+        out.append(f"{stat.capitalize() + ' [ms]':<10s}" +
+                   "".join(f"{rows[key + '_ms'][stat]:13.3f}" for key, _ in SUBTASKS))
+    return "\n".join(out)
+
+
+def _scenario(name, cassie, functions, settings, mpc_settings, ticks):
+    from cfmpfc.control.whole_body_mpc import WholeBodyMpc, plan_state
+    from cfmpfc.terrain import blocks, flat
+    from cfmpfc.transcription.whole_body import WholeBodyNlp
+    terrain = flat() if name == "flat" else blocks(height=0.2)
+    nlp = WholeBodyNlp(cassie, terrain, settings, functions)
+    mpc = WholeBodyMpc(nlp, mpc_settings)
+    q, v, t = nlp.nominal.q.copy(), np.zeros(cassie.nv), 0.0
+    first = mpc.step(t, q, v, iterations=10)
+    rec = {k: [] for k, _ in SUBTASKS}
+    qp_it, viol, statuses, x = [], [], {}, []
+    tick = first
+    for _ in range(ticks):
+        if tick.plan is None:
+            break
+        dt = tick.plan.times[1] - tick.plan.times[0]
+        q, v = plan_state(tick.plan, cassie.model, tick.plan.times[0] + dt)
+        t += dt
+        tick = mpc.step(t, q, v)
+        statuses[tick.status] = statuses.get(tick.status, 0) + 1
+        if tick.sqp is None or not tick.sqp.log:
+            continue
+        for k, _ in SUBTASKS:
+            rec[k].append(1e3 * tick.sqp.timings[k])
+        e = tick.sqp.log[0]
+        qp_it.append(e.qp_iterations)
+        statuses[e.qp_status] = statuses.get(e.qp_status, 0) + 1
+        viol.append(tick.sqp.violation)          # of the plan the tick returns
+        x.append((t, q[0], q[2]))
+    x = np.array(x)
+    speed = float(np.polyfit(x[x[:, 0] >= 0.6, 0], x[x[:, 0] >= 0.6, 1], 1)[0]) if len(x) > 5 else np.nan
+    out = {f"{k}_ms": stats(rec[k]) for k, _ in SUBTASKS}
+    out.update({"ticks": len(rec["total"]), "qp_iterations": stats(qp_it),
+                "violation": stats(viol), "statuses": statuses, "speed_mps": speed,
+                "final_x_m": float(x[-1, 1]), "final_pelvis_z_m": float(x[-1, 2]),
+                "first_tick_ms": 1e3 * first.sqp.timings["total"] if first.sqp else None,
+                "qp_size": mpc.solver.qp_size})
+    return out, mpc
+
+
+def _floors(mpc, repeats=30) -> dict:
+    """Each subtask's parts alone at the last iterate: what a faster QP could not remove."""
+    solver, nlp = mpc.solver, mpc.nlp
+    z = mpc._z
+    vals = solver.values
+
+    def timed(fn):
+        fn()
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            fn()
+        return 1e3 * (time.perf_counter() - t0) / repeats
+
+    out = {"evaluate_with_derivatives_ms": timed(lambda: nlp.evaluate(z, vals, True)),
+           "evaluate_values_ms": timed(lambda: nlp.evaluate(z, vals, False)),
+           "assemble_ms": timed(lambda: solver._assemble(vals))}
+    fam = {n: timed(lambda f=f: f.call_jac(*[x for x in f.call_jac.inputs]))
+           for n, f in nlp.fn.families.items()}
+    out["compiled_calls_ms"] = fam
+    Px, q, Ax, l, u = solver._assemble(vals)
+    qp = solver.qp
+    out["qp_refactor_ms"] = timed(lambda: qp.update(Px=Px, Ax=Ax))
+    res = qp.solve()
+    it = max(res.iterations, 1)
+    t0 = time.perf_counter()
+    for _ in range(5):
+        qp.update(q=q)
+        r = qp.solve()
+    per = 1e3 * (time.perf_counter() - t0) / 5
+    out["qp_ms_per_iteration"] = per / max(r.iterations, it)
+    out["retract_ms"] = timed(lambda: nlp.retract(z, np.zeros(nlp.n_step)))
+    return out
+
+
+def main(args: argparse.Namespace) -> int:
+    from cfmpfc.control.whole_body_mpc import WholeBodyMpcSettings
+    from cfmpfc.models.cassie import load_cassie
+    from cfmpfc.sqp.codegen import CodegenSettings
+    from cfmpfc.sqp.sparse_qp import SparseQpSettings
+    from cfmpfc.sqp.sqp import SqpSettings, SqpSolver
+    from cfmpfc.terrain import flat
+    from cfmpfc.transcription.whole_body import (CostWeights, WholeBodyFunctions, WholeBodyNlp,
+                                                 WholeBodySettings)
+    t0 = time.perf_counter()
+    cassie = load_cassie()
+    settings = WholeBodySettings(
+        knots=args.knots, velocity=(args.velocity, 0.0), weights=CostWeights(foothold=args.foothold),
+        codegen=CodegenSettings(flags=(args.opt, "-fPIC", "-shared"), cache_dir=args.cache_dir))
+    functions = WholeBodyFunctions(cassie, settings)
+    build_s = time.perf_counter() - t0
+    hits = [r.cache_hit for r in functions.records]
+    kw = {}
+    if args.qp_max_iter is not None:
+        kw["max_iter"] = args.qp_max_iter
+    if args.qp_eps is not None:
+        kw["eps_abs"] = kw["eps_rel"] = args.qp_eps
+    qp = SparseQpSettings.real_time(**kw)
+    mpc_settings = WholeBodyMpcSettings(sqp=SqpSettings(max_iter=1, qp=qp))
+    print(f"whole-body SQP, K = {args.knots}, {args.velocity} m/s, touchdown target weight "
+          f"{args.foothold}; OSQP eps {qp.eps_abs:g}, <= {qp.max_iter} iterations per QP")
+    print(f"build: {build_s:.2f} s ({'warm' if all(hits) else 'cold' if not any(hits) else 'partly warm'}"
+          f" code cache: {sum(hits)}/{len(hits)} libraries cached; symbolic "
+          f"{functions.symbolic_s:.2f} s, compile+load {functions.build_s:.2f} s)")
+    payload = {"scenarios": {}, "build": {"seconds": build_s, "cache_hits": hits,
+                                          "symbolic_s": functions.symbolic_s,
+                                          "compile_load_s": functions.build_s},
+               "settings": {"knots": args.knots, "velocity": args.velocity,
+                            "foothold": args.foothold, "qp": dataclasses.asdict(qp)}}
+    last = None
+    for name in args.scenarios:
+        res, last = _scenario(name, cassie, functions, settings, mpc_settings, args.ticks)
+        payload["scenarios"][name] = res
+        print()
+        print(_table(name, res))
+        s, it = res["qp_size"], res["qp_iterations"]
+        print(f"QP: {s['variables']} variables, {s['constraints']} constraints, nnz P {s['nnz_P']},"
+              f" nnz A {s['nnz_A']}; OSQP iterations mean {it['mean']:.1f}, max {it['max']:.0f},"
+              f" min {it['min']:.0f}")
+        print(f"ticks {res['ticks']}, statuses {res['statuses']}; plan constraint violation "
+              f"mean {res['violation']['mean']:.2e}, max {res['violation']['max']:.2e}; speed {res['speed_mps']:.3f} m/s; "
+              f"first (cold, 10 iterations) tick {res['first_tick_ms']:.1f} ms")
+    if last is not None and last._z is not None:
+        fl = _floors(last)
+        payload["floors"] = fl
+        print("\nfloors (parts alone, ms): evaluate+derivatives "
+              f"{fl['evaluate_with_derivatives_ms']:.3f} (compiled calls "
+              + ", ".join(f"{k} {v:.3f}" for k, v in fl["compiled_calls_ms"].items())
+              + f"), assembly {fl['assemble_ms']:.3f}, values only {fl['evaluate_values_ms']:.3f},"
+              f" OSQP refactorisation {fl['qp_refactor_ms']:.3f}, per OSQP iteration "
+              f"{fl['qp_ms_per_iteration']:.3f}, retraction {fl['retract_ms']:.3f}")
+    if not args.no_tolerance_solve:
+        nlp = WholeBodyNlp(cassie, flat(), dataclasses.replace(
+            settings, weights=CostWeights(foothold=0.0)), functions)
+        q0, v0 = nlp.nominal.q.copy(), np.zeros(cassie.nv)
+        rough = nlp.pack(np.tile(q0, (nlp.K + 1, 1)), np.zeros((nlp.K + 1, nlp.nv)),
+                         np.zeros((nlp.K, 12)), np.zeros((nlp.K, 2)), np.zeros((nlp.nt, nlp.nu)))
+        nlp.update(0.0, q0, v0, rough)
+        z = nlp.reference_guess()
+        nlp.update(0.0, q0, v0, z)
+        res = SqpSolver(nlp, SqpSettings(max_iter=20, qp=SparseQpSettings.accurate())).solve(z)
+        # violation of iterate i+1 is logged at iteration i+1 (or is the result's, last)
+        post = [e.violation for e in res.log[1:]] + [res.violation]
+        first = next((i + 1 for i, v in enumerate(post) if v <= 1e-6), None)
+        payload["solve_to_tolerance"] = {"status": res.status.value, "iterations": res.iterations,
+                                         "violation": res.violation, "first_iteration_1e-6": first,
+                                         "seconds": res.timings["total"]}
+        print(f"\nsolve to tolerance (flat, from the reference, thesis cost, accurate OSQP): "
+              f"{res.status.value} after {res.iterations} iterations, violation "
+              f"{res.violation:.2e} (<= 1e-6 first after iteration {first}), "
+              f"{res.timings['total']:.1f} s")
+        print(res.table())
+    write_json(args.json, payload)
+    return 0
