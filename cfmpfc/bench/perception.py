@@ -2,7 +2,8 @@
 
 Replays the sequences in data/perception (recording them first if missing or with
 --record): run time per stage and overall (wall clock and thread CPU time, single
-thread), frame-to-frame IoU of the safe masks (fig. 6.5) and of the foothold coverage
+thread), frame-to-frame IoU of the safe masks (fig. 6.5; over the cells both maps
+cover, and over the cells measured in both frames) and of the foothold coverage
 (fig. 6.7), a hysteresis sweep on the brick steps (fig. 6.8) and the moving-obstacle
 test (table 6.2). Prints tables, writes --json PATH and PNG plots.
 """
@@ -59,7 +60,7 @@ def main(args: argparse.Namespace) -> int:
     result = {"scenes": {}, "stages": {}, "coverage_iou": {}, "footholds": {}}
     raw = {}
     print(f"{'scene':11s} {'method':11s} {'seg ms med/p99/max':>20s} {'total ms med/p99/max':>22s} "
-          f"{'cpu ms med':>10s} {'IoU med':>8s} {'p05':>7s} {'min':>7s} {'cover IoU':>9s}")
+          f"{'cpu ms med':>10s} {'IoU med':>8s} {'p05':>7s} {'min':>7s} {'meas.IoU':>8s} {'cover IoU':>9s}")
     for name in scenes:
         seq = seqs[name]
         result["scenes"][name], result["stages"][name] = {}, {}
@@ -72,18 +73,21 @@ def main(args: argparse.Namespace) -> int:
             tot = runtime_stats(run.timings.get("total", []))
             cpu = runtime_stats(run.timings.get("total_cpu", []))
             iou = iou_stats(run.iou)
+            meas = iou_stats(run.iou_measured)
             cov = iou_stats(run.coverage_iou)
             result["scenes"][name][method] = {
                 "runtime_ms": {k: tot[k] for k in ("median", "p99", "max")},
                 "segmentation_ms": {k: seg[k] for k in ("median", "p99", "max")},
                 "cpu_ms": {k: cpu[k] for k in ("median", "p99", "max")},
-                "iou": {k: iou[k] for k in ("median", "p05", "min")}}
+                "iou": {k: iou[k] for k in ("median", "p05", "min")},
+                "iou_measured": {k: meas[k] for k in ("median", "p05", "min")}}
             result["stages"][name][method] = {k: runtime_stats(v) for k, v in run.timings.items()}
             result["coverage_iou"][name][method] = cov
             result["footholds"][name][method] = float(np.mean(run.footholds)) if run.footholds else 0.0
             print(f"{name:11s} {method:11s} {seg['median']:6.2f}/{seg['p99']:6.2f}/{seg['max']:6.2f} "
                   f"{tot['median']:7.2f}/{tot['p99']:6.2f}/{tot['max']:7.2f} {cpu['median']:10.2f} "
-                  f"{iou['median']:8.4f} {iou['p05']:7.4f} {iou['min']:7.4f} {cov['median']:9.4f}")
+                  f"{iou['median']:8.4f} {iou['p05']:7.4f} {iou['min']:7.4f} {meas['median']:8.4f} "
+                  f"{cov['median']:9.4f}")
     _print_stages(result["stages"])
     if not args.no_sweep:
         sweep = hysteresis_sweep(seqs["bricks"], HYSTERESIS)

@@ -39,6 +39,7 @@ def make_pipeline(method: str, seed: int = 0, hysteresis: float | None = None,
 class MethodRun:
     timings: dict = field(default_factory=dict)   # stage -> list of seconds
     iou: list = field(default_factory=list)
+    iou_measured: list = field(default_factory=list)  # only cells measured in both frames
     coverage_iou: list = field(default_factory=list)
     footholds: list = field(default_factory=list)
     statuses: dict = field(default_factory=dict)
@@ -55,18 +56,20 @@ def run_method(seq: Sequence, method: str, start: int | None = None, stop: int |
         r = pipe.process(seq.heights[f], seq.resolution, seq.origins[f])
         run.statuses[r.status] = run.statuses.get(r.status, 0) + 1
         if f < first or r.mask is None:
-            prev = None if r.mask is None else (r.mask, r.origin, r.pieces)
+            prev = None if r.mask is None else (r.mask, r.origin, r.pieces, np.isfinite(seq.heights[f]))
             continue
         for k, v in r.timings.items():
             run.timings.setdefault(k, []).append(v)
         run.footholds.append(len(r.footholds))
         if prev is not None:
             run.iou.append(mask_iou(prev[0], prev[1], r.mask, r.origin))
+            valid = np.isfinite(seq.heights[f])
+            run.iou_measured.append(mask_iou(prev[0], prev[1], r.mask, r.origin, prev[3], valid))
             if decompose:
                 ca = coverage(prev[2], prev[1], prev[0].shape, seq.resolution)
                 cb = coverage(r.pieces, r.origin, r.mask.shape, seq.resolution)
                 run.coverage_iou.append(mask_iou(ca, prev[1], cb, r.origin))
-        prev = (r.mask, r.origin, r.pieces)
+        prev = (r.mask, r.origin, r.pieces, np.isfinite(seq.heights[f]))
     return run
 
 
