@@ -136,6 +136,10 @@ class WholeBodySettings:
         if vel.shape != (2,) or not np.all(np.isfinite(vel)):
             raise ValueError(f"WholeBodySettings.velocity: expected (vx, vy), got {self.velocity!r}")
         object.__setattr__(self, "velocity", (float(vel[0]), float(vel[1])))
+        for name, kind in (("gait", GaitSettings), ("weights", CostWeights),
+                           ("codegen", CodegenSettings)):
+            if not isinstance(getattr(self, name), kind):
+                raise ValueError(f"WholeBodySettings.{name}: expected {kind.__name__}")
 
 
 # ------------------------------------------------------------------ symbolic families
