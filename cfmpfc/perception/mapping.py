@@ -192,7 +192,8 @@ class ElevationMap:
         v = self.variance.reshape(-1)
         hp = h[flat]
         known = np.isfinite(hp)
-        maha = np.abs(z - np.where(known, hp, z)) / np.sqrt(np.where(known, v[flat], 1.0))
+        # Mahalanobis distance with the innovation variance (estimate plus measurement)
+        maha = np.abs(z - np.where(known, hp, z)) / np.sqrt(np.where(known, v[flat], 1.0) + var_p)
         outlier = known & (maha > s.mahalanobis_threshold)
         inlier = ~outlier
         w = np.bincount(flat[inlier], 1.0 / var_p[inlier], minlength=n)
