@@ -5,7 +5,9 @@ cells as the robot walks, so nothing is ever resampled. Each point cloud updates
 cell it hits with the one-dimensional Kalman filter of eq. 4.31. Several points in one
 cell are fused at once with their information-weighted mean, which equals fusing them
 one after another. Following Fankhauser et al., a point far from the estimate
-(Mahalanobis distance over a threshold) is not fused but inflates the cell's variance,
+(Mahalanobis distance over a threshold; here with the innovation variance, estimate
+plus measurement, so noisy far-range points are not all outliers of a confident cell)
+is not fused but inflates the cell's variance,
 so a new obstacle, or ground that was hidden, takes over a cell after a few frames,
 while things that only pass through (a box in mid-air) leave little trace. The stance
 foot corrects state-estimate z drift before each cloud (section 7.1.2).

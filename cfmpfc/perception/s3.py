@@ -8,6 +8,11 @@ map, and the previous mask is shifted with the map's motion before it adds hyste
 The erosion kernel is an ellipse of radius ``margin_px`` (4 px: 10 cm at 2.5 cm), the
 foot's length plus swing tracking error. S3 also keeps the smoothed, inpainted height
 layer that the controller uses to look up footstep heights (section 7.3).
+
+With the geometric mean of M = 2 criteria, a slope on otherwise flat ground is unsafe
+when ``cos^2(slope) < k_safe^2``, i.e. beyond about 46 deg; the thesis's "about 33 deg"
+(``cos^2 = 0.7``) reads the threshold on c_inc alone. The equation is implemented as
+written; ``inclination_limit_deg`` gives the effective limit.
 """
 from __future__ import annotations
 
@@ -64,6 +69,11 @@ class S3Settings:
         base = dict(hysteresis=0.6, inpainting="ns")
         base.update(kw)
         return cls(**base)
+
+    @property
+    def inclination_limit_deg(self) -> float:
+        """Steepest safe plane when the curvature score is 1 (two criteria)."""
+        return float(np.degrees(np.arccos(self.threshold)))
 
     def criteria(self) -> list[Criterion]:
         return [CurvatureCriterion(self.log_sigma_px, self.curvature_scale),

@@ -44,6 +44,7 @@ def test_step_edge_is_unsafe_within_the_margin_and_more_so_below_it():
 
 @pytest.mark.parametrize("deg, safe", [(15.0, True), (30.0, True), (55.0, False), (70.0, False)])
 def test_slope_beyond_the_inclination_limit_is_unsafe(deg, safe):
+    assert (deg < S3Settings().inclination_limit_deg) == safe  # about 45.6 deg
     X, Y = _xy()
     E = np.tan(np.radians(deg)) * (0.8 * X + 0.6 * Y)
     m = S3().segment(E, RES).mask
