@@ -1,6 +1,7 @@
 """Ray-cast depth sensor, MuJoCo scenes, recorder, evaluation and the bench command."""
 import argparse
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from cfmpfc.perception.sensor import (DepthSensor, HeightField, Obstacle, Sensor
                                       camera_rotation)
 from cfmpfc.terrain import curb, flat
 
+DATA = str(Path(__file__).resolve().parents[2] / "data" / "perception")
 QUIET = SensorSettings(noise_base=0.0, noise_quadratic=0.0, noise_correlated=0.0, dropout=0.0,
                        flying_pixels=0.0)
 
@@ -109,7 +111,7 @@ def test_bench_command_writes_the_json_shape(tmp_path):
     p = argparse.ArgumentParser()
     bench.add_arguments(p)
     out = tmp_path / "bench.json"
-    args = p.parse_args(["--scene", "curb", "--frames", "40", "--no-sweep", "--no-obstacles",
+    args = p.parse_args(["--data", DATA, "--scene", "curb", "--frames", "40", "--no-sweep", "--no-obstacles",
                          "--plots", str(tmp_path), "--json", str(out)])
     assert bench.main(args) == 0
     data = json.loads(out.read_text())
@@ -124,6 +126,6 @@ def test_viz_command_writes_pngs(tmp_path):
     from cfmpfc.bench import viz_perception as viz
     p = argparse.ArgumentParser()
     viz.add_arguments(p)
-    args = p.parse_args(["--scene", "curb", "--frame", "35", "--out", str(tmp_path)])
+    args = p.parse_args(["--data", DATA, "--scene", "curb", "--frame", "35", "--out", str(tmp_path)])
     assert viz.main(args) == 0
     assert (tmp_path / "perception_curb_0035.png").exists()
