@@ -185,8 +185,8 @@ def _make_family(name, knots, args, expr_fn, sym: SymbolicModel):
     r = expr_fn(*syms)
     blocks = []
     for s, (_, kind, _) in zip(syms, args):
-        if kind == "q":
-            blocks.append(ca.jacobian(r, s) @ sym.velocity_map(s))
+        if kind == "q":   # N(q) comes structurally dense: drop its constant zeros first
+            blocks.append(ca.jacobian(r, s) @ ca.sparsify(sym.velocity_map(s)))
         elif kind == "x":
             blocks.append(ca.jacobian(r, s))
     J = ca.horzcat(*blocks)
