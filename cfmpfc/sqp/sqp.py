@@ -250,10 +250,16 @@ def _csc_map(rows, cols, shape):
 
 
 class SqpSolver:
-    """setup once (`SqpSolver(nlp, settings)`), then `solve(z)` per tick."""
+    """setup once (`SqpSolver(nlp, settings)`), then `solve(z)` per tick.
 
-    def __init__(self, nlp: Nlp, settings: SqpSettings | None = None):
+    ``qp_factory(P, q, A, l, u, qp_settings)`` builds the subproblem solver (default
+    :class:`FixedPatternQp`); anything with ``update(Px=, q=, Ax=, l=, u=)`` and
+    ``solve(y0) -> QpResult`` fits, e.g. an ADMM loop with a set projection (8.27c).
+    """
+
+    def __init__(self, nlp: Nlp, settings: SqpSettings | None = None, qp_factory=None):
         self.nlp, self.settings = nlp, settings or SqpSettings()
+        self.qp_factory = qp_factory or FixedPatternQp
         s = nlp.structure
         self.structure = s
         self.values = NlpValues.allocate(s)
@@ -298,7 +304,7 @@ class SqpSolver:
             return QpResult(QpStatus.INFEASIBLE, None, None, np.inf, 0, {}, "bounds")
         try:
             if self.qp is None:
-                self.qp = FixedPatternQp(self.P, q, self.A, l, u, self.settings.qp)
+                self.qp = self.qp_factory(self.P, q, self.A, l, u, self.settings.qp)
             else:
                 self.qp.update(Px=Px, q=q, Ax=Ax, l=l, u=u)
         except Exception as exc:  # noqa: BLE001 - reported as a status

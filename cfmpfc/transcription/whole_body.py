@@ -671,7 +671,7 @@ class WholeBodyNlp:
         # residuals
         cr, cj = call("cost", Q, V, *self._cost_par)
         r[self.r_cost[0]] = cr
-        lin = np.r_[LC.T.ravel(), LH.T.ravel(), U.T.ravel()]
+        lin = z[self.zs[2].start:]                  # [lambda_c | lambda_h | u], contiguous
         r[self.r_lin[0]] = self._lin_s * (lin - self._lin_ref)
         kr_, kj = call("kin", Q[:, 1:], V[:, 1:])
         pos = kr_.reshape(K, KIN_ROWS)[:, POS0:].reshape(K * 4, 3)

@@ -153,3 +153,18 @@ def test_proxsuite_backend_agrees_with_osqp():
         backend="proxsuite", eps_abs=1e-9, eps_rel=0.0))).solve(z0)
     assert b.status is SqpStatus.CONVERGED
     assert np.allclose(a.z, b.z, atol=1e-5)
+
+
+def test_the_qp_solver_is_pluggable():
+    """What the cascaded problem needs: its own subproblem solver behind the same calls."""
+    from cfmpfc.sqp.sparse_qp import FixedPatternQp
+    calls = []
+
+    class Counting(FixedPatternQp):
+        def solve(self, y0=None):
+            calls.append(self.n)
+            return super().solve(y0)
+
+    nlp = rosenbrock_nlp()
+    res = SqpSolver(nlp, accurate(max_iter=50), qp_factory=Counting).solve(np.array([-0.5, 0.3]))
+    assert res.status is SqpStatus.CONVERGED and len(calls) == len(res.log) and calls[0] == 2
