@@ -26,6 +26,9 @@ is made exact where it matters: each group whose polished point still violates i
 the violation after it (``last.violation``, 0 up to round-off); a step whose violation
 still exceeds ``membership_tol`` is reported as a failed QP. The rows the correction
 perturbs (touchdown equalities, by the same 1e-4 m) are restored by the next iteration.
+When step 1's points already lie in their chosen regions up to ``skip_polish_tol`` (1 mm;
+0 makes this exact: a convex QP whose optimum satisfies the added rows keeps that optimum)
+the polishing QP is skipped and only the membership correction applied (m = 0 only).
 
 Robot-agnostic by contract (imports nothing of models or terrain): the NLP provides
 ``membership`` (a :class:`Membership`), ``group_points(z)``, ``restrict(regions | None)``
@@ -69,14 +72,17 @@ class AdmmSqpSettings:
     sqp: SqpSettings = field(default_factory=lambda: SqpSettings(max_iter=1))
     admm: AdmmSettings = field(default_factory=AdmmSettings)
     polish_eps: float = 1e-3
-    polish_max_iter: int = 100
+    polish_max_iter: int = 40
     membership_tol: float = 1e-3
+    skip_polish_tol: float = 1e-3
 
     def __post_init__(self):
         if not isinstance(self.sqp, SqpSettings):
             raise ValueError("AdmmSqpSettings.sqp: expected SqpSettings")
         if not isinstance(self.admm, AdmmSettings):
             raise ValueError("AdmmSqpSettings.admm: expected AdmmSettings")
+        if not (isinstance(self.skip_polish_tol, (int, float)) and 0 <= self.skip_polish_tol < np.inf):
+            raise ValueError(f"AdmmSqpSettings.skip_polish_tol: expected >= 0, got {self.skip_polish_tol!r}")
         for name in ("polish_eps", "membership_tol"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
@@ -93,6 +99,8 @@ class AdmmStep:
     residuals: list = field(default_factory=list)    # weighted |x_g - z_g| per ADMM iteration
     violation: float = np.nan                        # membership violation of the polished step
     correction: float = 0.0                           # largest exact-membership correction
+    unconstrained_violation: float = np.nan            # of step 1's point w.r.t. its region
+    polished: bool = True                              # False: step 1 was already a member
     projected: np.ndarray | None = None               # projection of the unconstrained step
     initial_step: np.ndarray | None = None            # d of step 1 (no membership)
     qp_iterations: tuple = ()
@@ -209,13 +217,20 @@ class AdmmSqpSolver(SqpSolver):
             t_proj += time.perf_counter() - t0
             c_slot = np.bincount(self._slot_row, Cv * zg.ravel()[self._slot_var],
                                  minlength=len(rows))
-            Ax2 = Ax.copy()
-            Ax2[self._slot_csc] = Cv
-            l2, u2 = l.copy(), u.copy()
-            l2[rows], u2[rows] = lo_a - c_slot, hi_a - c_slot
-            self.qp.update(Ax=Ax2, l=l2, u=u2)
-            res = self._polish()
-            iters.append(res.iterations)
+            Xv = zg.ravel()[self._slot_var] + d[np.ravel(steps)][self._slot_var]
+            v0 = np.bincount(self._slot_row, Cv * Xv, minlength=len(rows))
+            info.unconstrained_violation = float(np.max(np.r_[0.0, v0 - hi_a, lo_a - v0]))
+            if info.unconstrained_violation <= st.skip_polish_tol and a.iterations == 0:
+                # already a member (up to the tolerance): the polish QP's optimum is this step
+                info.polished = False
+            else:
+                Ax2 = Ax.copy()
+                Ax2[self._slot_csc] = Cv
+                l2, u2 = l.copy(), u.copy()
+                l2[rows], u2[rows] = lo_a - c_slot, hi_a - c_slot
+                self.qp.update(Ax=Ax2, l=l2, u=u2)
+                res = self._polish()
+                iters.append(res.iterations)
             info.qp_iterations = tuple(iters)
             if res.x is None:
                 info.message = f"polish QP: {res.status.value}"

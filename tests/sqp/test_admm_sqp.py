@@ -90,7 +90,7 @@ def boxes():
 def accurate(m=0, rho=0.1):
     return AdmmSqpSettings(sqp=SqpSettings(max_iter=1, qp=SparseQpSettings.accurate()),
                            admm=AdmmSettings(iterations=m, rho=rho, weights=tuple(W)),
-                           polish_eps=1e-9, polish_max_iter=20000)
+                           polish_eps=1e-9, polish_max_iter=20000, skip_polish_tol=0.0)
 
 
 def test_m0_equals_solve_project_polish():
