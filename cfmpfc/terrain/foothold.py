@@ -256,22 +256,33 @@ def _weight_metric(W) -> np.ndarray:
 
 
 def _polygon_from_halfspaces(A2: np.ndarray, c2: np.ndarray) -> np.ndarray:
-    """Vertices (counter-clockwise) of the bounded 2D polygon ``A2 s <= c2``."""
-    m = len(c2)
-    pts = []
-    for i in range(m):
-        for j in range(i + 1, m):
-            M = np.array([A2[i], A2[j]])
-            det = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
-            if abs(det) < 1e-12:
-                continue
-            s = np.linalg.solve(M, [c2[i], c2[j]])
-            if np.all(A2 @ s <= c2 + 1e-9):
-                pts.append(s)
+    """Vertices (counter-clockwise) of the bounded 2D polygon ``A2 s <= c2``.
+
+    Every pair of boundary lines is intersected at once (Cramer's rule); the feasible
+    intersections are the vertices.
+    """
+    i, j = np.triu_indices(len(c2), 1)
+    det = A2[i, 0] * A2[j, 1] - A2[i, 1] * A2[j, 0]
+    ok = np.abs(det) > 1e-12
+    i, j, det = i[ok], j[ok], det[ok]
+    x = (c2[i] * A2[j, 1] - A2[i, 1] * c2[j]) / det
+    y = (A2[i, 0] * c2[j] - c2[i] * A2[j, 0]) / det
+    pts = np.column_stack([x, y])
+    pts = pts[np.all(pts @ A2.T <= c2 + 1e-9, axis=1)]
+    if len(pts) >= 3:
+        # every feasible intersection is a vertex of the convex polygon: sort them by
+        # angle about their mean and merge repeats (where more than two lines meet)
+        centre = pts.mean(axis=0)
+        pts = pts[np.argsort(np.arctan2(pts[:, 1] - centre[1], pts[:, 0] - centre[0]))]
+        nxt = np.arange(1, len(pts) + 1) % len(pts)
+        keep = np.abs(pts[nxt] - pts).max(axis=1) > 1e-9
+        pts = pts[keep] if keep.any() else pts[:1]
     if len(pts) < 3:
         raise ValueError("A, c: the halfspaces do not bound a polygon with area")
-    hull = _hull_2d(np.array(pts))
-    return hull
+    nxt = np.arange(1, len(pts) + 1) % len(pts)
+    if np.sum(pts[:, 0] * pts[nxt, 1] - pts[nxt, 0] * pts[:, 1]) <= 1e-12:
+        raise ValueError("A, c: the halfspaces do not bound a polygon with area")
+    return pts
 
 
 class FootholdSet:
