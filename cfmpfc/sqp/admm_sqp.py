@@ -168,8 +168,16 @@ class AdmmSqpSolver(SqpSolver):
             if self.project is None:
                 raise RuntimeError("no projector set")
             rows = self._rows
+            steps = self.inner.membership.steps
+            zg = np.asarray(self.inner.group_points(self._fn_z()), float)
             l0, u0 = l.copy(), u.copy()
-            l0[rows], u0[rows] = -np.inf, np.inf
+            if hasattr(self.inner, "open_bounds"):   # released rows that keep their type
+                lo_o, hi_o = self.inner.open_bounds()
+                c_now = np.bincount(self._slot_row, Ax[self._slot_csc] * zg.ravel()[self._slot_var],
+                                    minlength=len(rows))
+                l0[rows], u0[rows] = lo_o - c_now, hi_o - c_now
+            else:
+                l0[rows], u0[rows] = -np.inf, np.inf
             if y0 is None or len(y0) != len(l):
                 y0 = self._y_prev if self._y_prev is not None and len(self._y_prev) == len(l) \
                     else np.zeros(len(l))
@@ -180,8 +188,6 @@ class AdmmSqpSolver(SqpSolver):
                 return res
             d = res.x
             info.initial_step = d.copy()
-            steps = self.inner.membership.steps
-            zg = np.asarray(self.inner.group_points(self._fn_z()), float)
             X = zg + d[steps]
             a = st.admm
             if a.iterations:
@@ -224,11 +230,14 @@ class AdmmSqpSolver(SqpSolver):
                 # already a member (up to the tolerance): the polish QP's optimum is this step
                 info.polished = False
             else:
-                Ax2 = Ax.copy()
-                Ax2[self._slot_csc] = Cv
                 l2, u2 = l.copy(), u.copy()
                 l2[rows], u2[rows] = lo_a - c_slot, hi_a - c_slot
-                self.qp.update(Ax=Ax2, l=l2, u=u2)
+                if np.array_equal(Ax[self._slot_csc], Cv):   # bounds only: no refactorisation
+                    self.qp.update(l=l2, u=u2)
+                else:
+                    Ax2 = Ax.copy()
+                    Ax2[self._slot_csc] = Cv
+                    self.qp.update(Ax=Ax2, l=l2, u=u2)
                 res = self._polish()
                 iters.append(res.iterations)
             info.qp_iterations = tuple(iters)
@@ -236,6 +245,8 @@ class AdmmSqpSolver(SqpSolver):
                 info.message = f"polish QP: {res.status.value}"
                 return res
             x = res.x.copy()
+            if hasattr(self.inner, "restriction_exact"):
+                Cv, lo_a, hi_a = self.inner.restriction_exact()
             info.violation, info.correction = self._enforce(x, zg, Cv, lo_a, hi_a)
             self._y_prev = res.y
             if not info.violation <= st.membership_tol:

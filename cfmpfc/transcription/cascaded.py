@@ -27,9 +27,10 @@ Rows added to the whole-body ones:
             on p_F (in double stance the remainder plus T_ss: the ALIP ignores double stance
             there, as eq. 8.23h does);
   s2s       x^a_{s+1} = A_s2s x^a_s + B_s2s (p_{F+s+1} - p_{F+s}) (8.23i), `AlipModel`;
-  member    per footstep n >= 1, ``slots`` halfspace rows plus one plane row: the convex
-            restriction of p_n in P (8.23j) to the foothold chosen by the ADMM projection,
-            written by :meth:`restrict`; unused slots are padding (zero row, open bounds).
+  member    per footstep n >= 1: 3 identity rows, ``slots`` halfspace rows and a plane
+            row: the convex restriction of p_n in P (8.23j) to the foothold chosen by the
+            ADMM projection, written by :meth:`restrict` (rectangles as bounds on the
+            identity rows; unused slots are padding: zero row, open bounds).
 Costs added (sec. 5.1.1 with table D.3): ||Pi_k (x^a_s - d_k)||_Q for the ALIP knots (Q_N on
 the last), ||p_{n+1} - p_n - dp*_n||_R for every step, as least-squares residuals.
 
@@ -54,6 +55,29 @@ from cfmpfc.transcription.whole_body import (KIN_CON, CostWeights, WholeBodyNlp,
                                              WholeBodySettings, _Blocks)
 
 INF = np.inf
+Z_SLAB = 1e-4        # half-width of a box foothold's height row in the QP [m]
+OPEN = 1e4           # bounds of released identity rows [m]
+
+
+def _box_of(fh):
+    """(lo, hi) xyz of an axis-aligned rectangle on a horizontal plane, else None."""
+    n = np.asarray(fh.normal, float)
+    if abs(n[2] - 1.0) > 1e-12:
+        return None
+    A, c = np.asarray(fh.A, float), np.asarray(fh.c, float)
+    lo, hi = np.full(3, -np.inf), np.full(3, np.inf)
+    for a, ci in zip(A, c):
+        ax = int(np.argmax(np.abs(a)))
+        if ax == 2 or np.sum(np.abs(a) > 1e-12) != 1:
+            return None
+        if a[ax] > 0:
+            hi[ax] = min(hi[ax], ci / a[ax])
+        else:
+            lo[ax] = max(lo[ax], ci / a[ax])
+    if not (np.all(np.isfinite(lo[:2])) and np.all(np.isfinite(hi[:2]))):
+        return None
+    lo[2] = hi[2] = float(fh.offset) / n[2]
+    return lo, hi
 
 
 def _default_whole_body() -> WholeBodySettings:
@@ -155,9 +179,18 @@ class CascadedNlp:
         self._wbv = NlpValues.allocate(wb.structure)
         self.footholds = None           # the candidate set `restrict` indexes into
         self.regions = None             # per footstep n >= 1 (None: membership rows off)
-        self._mC = np.zeros(self.c_member[1].stop - self.c_member[1].start)
-        self._mlo = np.full(self.c_member[0].stop - self.c_member[0].start, -INF)
-        self._mhi = np.full_like(self._mlo, INF)
+        m = self.settings.slots + 4
+        nrow = self.c_member[0].stop - self.c_member[0].start
+        self._mC_open = np.zeros((nrow, 3))
+        self._mlo_open = np.full(nrow, -INF)
+        self._mhi_open = np.full(nrow, INF)
+        for g in range(N - 1):
+            self._mC_open[g * m:g * m + 3] = np.eye(3)
+            self._mlo_open[g * m:g * m + 3], self._mhi_open[g * m:g * m + 3] = -OPEN, OPEN
+        self._mC_open = self._mC_open.ravel()
+        self._mC = self._mC_open.copy()
+        self._mlo, self._mhi = self._mlo_open.copy(), self._mhi_open.copy()
+        self._elo, self._ehi = self._mlo.copy(), self._mhi.copy()
         self.values_ready = False
         self.build_s = time.perf_counter() - t0
 
@@ -194,7 +227,7 @@ class CascadedNlp:
         self.c_s2s = [con.add(4, np.r_[np.arange(4), d4[0], d43[0], d43[0]],
                               np.r_[self.XAd[k + 1], self.XAd[k][d4[1]], self.Pd[F + k + 1][d43[1]],
                                     self.Pd[F + k][d43[1]]]) for k in range(S - 1)]
-        m = self.settings.slots + 1
+        m = self.settings.slots + 4
         self.c_member = con.add(m * (N - 1), np.repeat(np.arange(m * (N - 1)), 3),
                                 np.repeat(self.Pd[1:], m, axis=0).ravel())
         rr, rc = res.arrays()
@@ -265,10 +298,20 @@ class CascadedNlp:
     # -- membership (the convex restriction written into the slot rows) ------------------
     def restrict(self, regions) -> None:
         """Restrict p_n (n >= 1) to foothold ``regions[n-1]`` of ``self.footholds``
-        (None: release, the rows are open). Values only: the pattern never changes."""
-        m = self.settings.slots + 1
-        self._mC[:] = 0.0
-        self._mlo[:], self._mhi[:] = -INF, INF
+        (None: release). Values only: the pattern never changes.
+
+        Row slots per footstep: three identity rows (x, y, z), then ``slots`` general
+        halfspace rows and one plane row. An axis-aligned rectangle on a horizontal plane
+        (every terrain builder's stones) is written as bounds on the identity rows only,
+        so its Jacobian values never change (the QP is not refactorised for the polish);
+        the height is a slab of +-``Z_SLAB`` there (a width OSQP keeps as an inequality,
+        so the row's type never changes either) and exact in :meth:`restriction_exact`.
+        Any other foothold uses the general rows. Released rows: identity rows with
+        wide finite bounds (same type again), general rows open."""
+        m = self.settings.slots + 4
+        self._mC[:] = self._mC_open
+        self._mlo[:], self._mhi[:] = self._mlo_open, self._mhi_open
+        self._elo, self._ehi = self._mlo.copy(), self._mhi.copy()
         if regions is None:
             self.regions = None
             return
@@ -278,21 +321,38 @@ class CascadedNlp:
                 continue
             fh = self.footholds[i]
             A, c = np.asarray(fh.A, float), np.asarray(fh.c, float)
-            if A.shape[0] > m - 1:
-                raise ValueError(f"foothold {i}: {A.shape[0]} halfspaces exceed the {m - 1} slots")
-            rows = np.vstack([A, fh.normal[None]])
             r0 = g * m
-            self._mC[3 * r0:3 * (r0 + len(rows))] = rows.ravel()
-            self._mhi[r0:r0 + len(c)] = c
-            self._mlo[r0 + len(c)] = self._mhi[r0 + len(c)] = float(fh.offset)
+            box = _box_of(fh)
+            if box is not None:
+                lo, hi = box
+                self._mlo[r0:r0 + 3], self._mhi[r0:r0 + 3] = lo - [0, 0, Z_SLAB], hi + [0, 0, Z_SLAB]
+                self._elo[r0:r0 + 3], self._ehi[r0:r0 + 3] = lo, hi
+                continue
+            if A.shape[0] > m - 4:
+                raise ValueError(f"foothold {i}: {A.shape[0]} halfspaces exceed the {m - 4} slots")
+            rows = np.vstack([A, fh.normal[None]])
+            r1 = r0 + 3
+            self._mC[3 * r1:3 * (r1 + len(rows))] = rows.ravel()
+            self._mhi[r1:r1 + len(c)] = c
+            self._mlo[r1 + len(c)] = self._mhi[r1 + len(c)] = float(fh.offset)
+            self._elo[r1:r1 + len(rows)] = self._mlo[r1:r1 + len(rows)]
+            self._ehi[r1:r1 + len(rows)] = self._mhi[r1:r1 + len(rows)]
         self.regions = regions
 
     def group_points(self, z: np.ndarray) -> np.ndarray:
         return z[self.Pz[1:]]
 
     def restriction_values(self):
-        """(C nonzeros, lo, hi) of the membership rows as currently restricted."""
+        """(C nonzeros, lo, hi) of the membership rows as the QP sees them."""
         return self._mC, self._mlo, self._mhi
+
+    def restriction_exact(self):
+        """(C nonzeros, lo, hi) of the exact restriction (the height slab closed)."""
+        return self._mC, self._elo, self._ehi
+
+    def open_bounds(self):
+        """(lo, hi) of the released membership rows (the first QP of algorithm 3)."""
+        return self._mlo_open, self._mhi_open
 
     # -- evaluation ------------------------------------------------------------------------
     def evaluate(self, z: np.ndarray, out: NlpValues, derivatives: bool = True) -> None:
@@ -330,7 +390,7 @@ class CascadedNlp:
             c[sl[0]] = xa[k + 1] - self.A_s2s @ xa[k] - self.B_s2s @ (P[F + k + 1] - P[F + k])
         for sl in (self.c_stitch, self.c_alip0, *self.c_s2s):
             lo[sl[0]] = hi[sl[0]] = 0.0
-        m = self.settings.slots + 1
+        m = self.settings.slots + 4
         rows = self._mC.reshape(-1, 3)
         c[self.c_member[0]] = np.einsum("ri,ri->r", rows, np.repeat(P[1:], m, axis=0))
         lo[self.c_member[0]], hi[self.c_member[0]] = self._mlo, self._mhi
