@@ -27,7 +27,7 @@
 #define CFMPFC_N_VAR 907
 #define CFMPFC_N_STEP 890
 #define CFMPFC_N_RES 1076
-#define CFMPFC_N_CON 1450
+#define CFMPFC_N_CON 1459
 #define CFMPFC_SLOTS 8  /* halfspace rows per footstep (+1 plane row) */
 
 #define CFMPFC_Z_Q 0  /* q_k, k = 0..K (pinocchio order, quaternion xyzw) */
@@ -51,7 +51,7 @@
 #define CFMPFC_ROW_TOUCHDOWN 1283  /* 128 rows */
 #define CFMPFC_ROW_STITCH 1411  /* 4 rows */
 #define CFMPFC_ROW_ALIP0 1415  /* 4 rows */
-#define CFMPFC_ROW_MEMBER 1423  /* 27 rows */
+#define CFMPFC_ROW_MEMBER 1423  /* 36 rows */
 #define CFMPFC_ROW_S2S 1419  /* 4 rows */
 
 /* step-to-step ALIP x+ = A x + B (p+ - p-), row-major (cfmpfc.models.alip) */
