@@ -1,7 +1,11 @@
 """Success rates on random stepping stones: timing optimisation (fig. 5.11) and MIQP vs ADMM over the horizon (fig. 8.2).
 
-Every configuration walks the same seeded terrains (seed, seed + 1, ...), so the
-comparisons are paired. Prints a table, writes `--json PATH` and a PNG plot.
+Every configuration walks the same seeded terrains (seed, seed + 1, ...) with the same
+seeded disturbances, so the comparisons are paired. The reduced-order loop tracks plans
+perfectly, so without disturbances every configuration succeeds; by default touchdowns
+miss the plan by 1 cm (std) and the controller sees a noisy ALIP state, standing in for
+the tracking and estimation errors of the full robot. Prints a table, writes
+`--json PATH` and a PNG plot.
 """
 from __future__ import annotations
 
@@ -22,6 +26,8 @@ class Trial:
     timing: str        # "opt" or "fixed"
     d_min: float
     seed: int
+    footstep_noise: float = 0.01
+    state_noise: float = 1.0
 
 
 def run_trial(trial: Trial) -> bool:
@@ -33,7 +39,8 @@ def run_trial(trial: Trial) -> bool:
     terrain = stepping_stones(np.random.default_rng(trial.seed), d_min=trial.d_min)
     mpfc = MpfcSettings(horizon=trial.horizon, optimise_timing=trial.timing == "opt")
     controller = MpfcController(terrain.footholds, ControllerSettings(mpfc=mpfc, solver=trial.solver))
-    return simulate(terrain, controller, AlipSimSettings(), rng=np.random.default_rng(trial.seed)).success
+    sim = AlipSimSettings(footstep_noise=trial.footstep_noise, state_noise=trial.state_noise)
+    return simulate(terrain, controller, sim, rng=np.random.default_rng(trial.seed)).success
 
 
 def configurations(d_mins, horizons, timing_solver: str = "miqp"):
@@ -55,6 +62,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="smallest stone side (repeatable; default 0.35 to 0.70 in 5 cm steps)")
     p.add_argument("--horizon", type=int, action="append", dest="horizons",
                    help="horizons for MIQP vs ADMM (repeatable; default 2..6)")
+    p.add_argument("--footstep-noise", type=float, default=0.01,
+                   help="std of the touchdown tracking error in metres (0.01)")
+    p.add_argument("--state-noise", type=float, default=1.0,
+                   help="ALIP state measurement noise: std 1 cm CoM and 1 kg m^2/s per unit (1.0)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--png", default="out/bench_stones.png", help="plot path")
     p.add_argument("--json", default=None, metavar="PATH", help="write raw numbers as JSON")
@@ -69,7 +80,8 @@ def main(args: argparse.Namespace) -> int:
     d_mins = args.d_min or [round(0.35 + 0.05 * k, 2) for k in range(8)]
     horizons = args.horizons or [2, 3, 4, 5, 6]
     groups = configurations(d_mins, horizons)
-    trials = [Trial(s, n, t, d, args.seed + k) for (s, n, t, d) in groups for k in range(args.trials)]
+    trials = [Trial(s, n, t, d, args.seed + k, args.footstep_noise, args.state_noise)
+              for (s, n, t, d) in groups for k in range(args.trials)]
     start = time.perf_counter()
     with tqdm(total=len(trials), disable=args.no_progress, unit="run") as bar:
         if args.jobs > 1:
@@ -88,6 +100,7 @@ def main(args: argparse.Namespace) -> int:
         block = outcomes[g * args.trials:(g + 1) * args.trials]
         runs.append({"solver": solver, "horizon": n, "timing": timing, "d_min": d,
                      "trials": args.trials, "successes": int(sum(block))})
+    print(f"disturbances: touchdown error std {args.footstep_noise} m, state noise {args.state_noise}")
     print(f"{len(trials)} closed-loop runs in {time.perf_counter() - start:.1f} s\n")
     timing_runs, horizon_runs = runs[:2 * len(d_mins)], runs[2 * len(d_mins):]
 

@@ -23,7 +23,7 @@ class AlipSimSettings:
     control_rate: float = 100.0        # Hz
     t_max: float = 20.0                # s of simulated time
     v_des: tuple = (0.4, 0.0)          # m/s
-    foot_margin: float = 0.02          # half the foot's size: landing must be this far inside
+    foot_margin: float = 0.0           # how far inside a surface the foot centre must land (m)
     footstep_noise: float = 0.0        # std of the touchdown tracking error (m)
     state_noise: float = 0.0           # std of the ALIP state measurement noise (scaled per entry)
     com_limit: float = 0.6             # |CoM - stance foot| beyond this is a fall (m)

@@ -31,8 +31,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from cfmpfc.models.alip import (AlipModel, ResetDiscretisation, Stance, VelocitySubspace,
-                                gait_reference, nominal_step)
+from cfmpfc.models.alip import AlipModel, ResetDiscretisation, Stance, VelocitySubspace, gait_reference
 from cfmpfc.sqp.miqp import Group, MiqpProblem, Region
 from cfmpfc.terrain import FootholdSet
 
@@ -186,6 +185,7 @@ class AlipMpfcProblem:
         self._group_key: tuple | None = None
         self._group_cache: tuple = ()
         self._prepare_condensing()
+        self._build_tick_maps()
         self.lb = np.full(n, -np.inf)
         self.ub = np.full(n, np.inf)
 
@@ -263,40 +263,47 @@ class AlipMpfcProblem:
         p0 = np.asarray(tick.p_stance, float)
         v_des = np.asarray(tick.v_des, float)[:2]
         for name, arr, shape in (("x_c", x_c, (4,)), ("p_stance", p0, (3,)), ("v_des", v_des, (2,))):
-            if arr.shape != shape or not np.all(np.isfinite(arr)):
+            if arr.shape != shape or not np.isfinite(arr).all():
                 raise ValueError(f"{name}: expected {shape[0]} finite numbers, got {arr!r}")
         lo_T, hi_T = tick.t_bounds
         if not (np.isfinite(tick.t_nominal) and lo_T <= hi_T):
             raise ValueError(f"t_bounds: invalid timing {tick.t_bounds} around {tick.t_nominal}")
         if len(tick.footholds) == 0:
             raise ValueError("footholds: no candidate foothold near the robot")
+        sigma = int(tick.stance)
 
-        # initial state constraint
+        # initial state (5.1b): only the T and u columns and the right-hand side move
         c, a_T, b_u = self.model.timing_linearisation(x_c, tick.t_nominal)
+        self._a_T, self._b_u = a_T, b_u
         r = self._rows["initial"]
         self.A[r, L.T] = -a_T
         self.A[r, L.u] = -b_u
         self.lA[r] = self.uA[r] = c - a_T * tick.t_nominal
-        # dynamics: the p_0 term of the first step moves to the bound
-        for k in range(s.horizon):
-            r = self._rows[f"dynamics{k}"]
-            rhs = -self.B_s2s @ p0 if k == 0 else np.zeros(4)
-            self.lA[r] = self.uA[r] = rhs
+        # first step's dynamics carry p_0 on the right-hand side
+        r = self._rows["dynamics0"]
+        self.lA[r] = self.uA[r] = -self.B_s2s @ p0
         # soft limits: "sign * value - slack <= limit", shifted by p_0 at the first stance start
         self.uA[self._soft_rows] = self._soft_limit + self._soft_p0 @ p0
-        # crossover: sigma * dy >= margin, alternating stance
-        sigma = int(tick.stance)
-        for k in range(s.horizon):
-            r = self._rows[f"crossover{k}"]
-            sig = sigma * (-1) ** k
-            rhs = p0[1] if k == 0 else 0.0
-            if sig > 0:
-                self.lA[r], self.uA[r] = rhs + s.crossover_margin, np.inf
-            else:
-                self.lA[r], self.uA[r] = -np.inf, rhs - s.crossover_margin
-
-        self._fill_cost(tick, p0, v_des, sigma)
-        self._fill_bounds(tick, lo_T, hi_T)
+        # crossover: sigma_k * dy_k >= margin with alternating stance
+        signs = sigma * self._alternating
+        rhs = np.zeros(s.horizon)
+        rhs[0] = p0[1]
+        self.lA[self._cross_rows] = np.where(signs > 0, rhs + s.crossover_margin, -np.inf)
+        self.uA[self._cross_rows] = np.where(signs > 0, np.inf, rhs - s.crossover_margin)
+        # cost: f is linear in (v_des, p_0, T*, sigma), precomputed as one matrix
+        self.f = self._F @ np.array([v_des[0], v_des[1], p0[0], p0[1], p0[2], tick.t_nominal, sigma])
+        # bounds
+        self.lb[:] = self._lb0
+        self.ub[:] = self._ub0
+        if s.optimise_timing:
+            self.lb[L.T], self.ub[L.T] = lo_T, hi_T
+        else:
+            self.lb[L.T] = self.ub[L.T] = tick.t_nominal
+        if tick.trust_center is not None and np.isfinite(tick.trust_radius):
+            c = np.asarray(tick.trust_center, float)[:2]
+            i = L.p(1).start
+            self.lb[i:i + 2] = c - tick.trust_radius
+            self.ub[i:i + 2] = c + tick.trust_radius
         groups = self._groups(tuple(tick.footholds))
         if not self.condensed:
             return MiqpProblem(H=self.H, f=self.f.copy(), A=self.A.copy(), lA=self.lA.copy(),
@@ -317,12 +324,16 @@ class AlipMpfcProblem:
         self._Ex_inv = np.linalg.inv(self.A[np.ix_(eq, self._ix)])  # I on the diagonal blocks
         self._S = np.zeros((L.size, len(self._iw)))
         self._S[self._iw, np.arange(len(self._iw))] = 1.0
+        self._S[self._ix] = -self._Ex_inv @ self.A[np.ix_(eq, self._iw)]  # T, u columns per tick
+        self._wT, self._wu = L.T - 4 * L.n_states, L.u - 4 * L.n_states
 
     def _condense(self, groups) -> MiqpProblem:
         """Eliminate the states: ``z = S w + s0`` with ``w`` the non-state variables."""
         eq, ix, iw = self._eq_rows, self._ix, self._iw
         S = self._S
-        S[ix] = -self._Ex_inv @ self.A[np.ix_(eq, iw)]
+        E0 = self._Ex_inv[:, :4]  # only the initial-state rows touch T and u
+        S[ix, self._wT] = E0 @ self._a_T
+        S[ix, self._wu] = E0 @ self._b_u
         s0 = np.zeros(self.layout.size)
         s0[ix] = self._Ex_inv @ self.uA[eq]
         self._s0 = s0
@@ -388,12 +399,12 @@ class AlipMpfcProblem:
             H[idx, idx] += 2 * s.soft_cost * np.eye(2)
         self.H = H
 
-    def _fill_cost(self, tick: MpfcTick, p0: np.ndarray, v_des: np.ndarray, sigma: int) -> None:
+    def _cost_term(self, v_des: np.ndarray, p0: np.ndarray, t_nominal: float, sigma: int) -> np.ndarray:
+        """The linear cost term ``f`` from the thesis's formulas (used to build ``_F``)."""
         s, L = self.settings, self.layout
-        f = self.f
-        f[:] = 0.0
-        steps = [nominal_step(v_des, s.t_s2s, s.step_width, Stance(sigma * (-1) ** k))
-                 for k in range(s.horizon + 1)]
+        f = np.zeros(L.size)
+        steps = [np.array([v_des[0] * s.t_s2s, v_des[1] * s.t_s2s + sigma * (-1) ** k * s.step_width, 0.0])
+                 for k in range(s.horizon + 1)]  # eq. 5.4 (as nominal_step, any sign)
         # state cost (solvers minimise 1/2 z'Hz + f'z, so (x-d)'W(x-d) gives f = -2 W d)
         for k, W in enumerate(self._state_weights):
             if W is None:
@@ -408,24 +419,28 @@ class AlipMpfcProblem:
         for k, D in enumerate(self._step_maps):
             offset = -steps[k] - (p0 if k == 0 else 0.0)
             f += 2 * D.T @ (R @ offset)
-        f[L.T] += -2 * s.w_T * tick.t_nominal
+        f[L.T] += -2 * s.w_T * t_nominal
+        return f
 
-    def _fill_bounds(self, tick: MpfcTick, lo_T: float, hi_T: float) -> None:
+    def _build_tick_maps(self) -> None:
+        """What every tick reuses: ``f = F theta`` (f is linear in theta), bound templates."""
         s, L = self.settings, self.layout
-        self.lb[:] = -np.inf
-        self.ub[:] = np.inf
-        self.lb[L.u], self.ub[L.u] = -s.u_max, s.u_max
-        if s.optimise_timing:
-            self.lb[L.T], self.ub[L.T] = lo_T, hi_T
-        else:
-            self.lb[L.T] = self.ub[L.T] = tick.t_nominal
+        basis = np.eye(7)
+        # theta = (v_x, v_y, p0_x, p0_y, p0_z, T*, sigma); sigma only scales the lateral offset,
+        # so the map is linear in it as well (checked in the tests against _cost_term)
+        self._F = np.column_stack([
+            self._cost_term(e[0:2], e[2:5], e[5], 0) if i < 6 else
+            self._cost_term(np.zeros(2), np.zeros(3), 0.0, 1) for i, e in enumerate(basis)])
+        self._lb0 = np.full(L.size, -np.inf)
+        self._ub0 = np.full(L.size, np.inf)
+        self._lb0[L.u], self._ub0[L.u] = -s.u_max, s.u_max
         for k in range(L.n_states):
-            self.lb[L.s(k)] = 0.0
-        if tick.trust_center is not None and np.isfinite(tick.trust_radius):
-            c = np.asarray(tick.trust_center, float)
-            idx = L.p(1)
-            self.lb[idx.start:idx.start + 2] = c[:2] - tick.trust_radius
-            self.ub[idx.start:idx.start + 2] = c[:2] + tick.trust_radius
+            self._lb0[L.s(k)] = 0.0
+        self._cross_rows = np.array([self._rows[f"crossover{k}"].start for k in range(s.horizon)])
+        for k in range(1, s.horizon):  # later steps' dynamics have a zero right-hand side
+            r = self._rows[f"dynamics{k}"]
+            self.lA[r] = self.uA[r] = 0.0
+        self._alternating = (-1.0) ** np.arange(s.horizon)
 
     # -- reading a solution -------------------------------------------------------
     def footsteps(self, z: np.ndarray) -> np.ndarray:

@@ -36,10 +36,17 @@ def _thesis_cost(problem, tick, z):
     sub = VelocitySubspace(A, B, s.t_s2s)
     p = [tick.p_stance] + [z[L.p(k)] for k in range(1, s.horizon + 1)]
     J = 0.0
-    for n in range(1, s.horizon + 1):
+    sig = lambda n: Stance(int(tick.stance) * (-1) ** n)
+    steps = [nominal_step(tick.v_des, s.t_s2s, s.step_width, sig(n)) for n in range(s.horizon + 2)]
+    for n in range(0 if s.cost == "gait" else 1, s.horizon + 1):
         x = z[L.x(n)]
-        r = sub.projection(n) @ (x - sub.offset(n, tick.v_des))
-        J += r @ np.diag(s.Q_N if n == s.horizon else s.Q) @ r
+        Qn = np.diag(s.Q_N if n == s.horizon else s.Q)
+        if s.cost == "subspace":
+            r = sub.projection(n) @ (x - sub.offset(n, tick.v_des))
+        else:  # eq. 5.10: x_d solves (5.2a) with the nominal steps of (5.4)
+            x_d = np.linalg.solve(A @ A - np.eye(4), -(A @ B @ steps[n] + B @ steps[n + 1]))
+            r = x - x_d
+        J += r @ Qn @ r
     for n in range(s.horizon):
         e = (p[n + 1] - p[n]) - nominal_step(tick.v_des, s.t_s2s, s.step_width,
                                              Stance(int(tick.stance) * (-1) ** n))
@@ -49,9 +56,9 @@ def _thesis_cost(problem, tick, z):
     return J
 
 
-@pytest.mark.parametrize("horizon", [2, 3])
-def test_solution_obeys_alip_dynamics_and_thesis_cost(horizon):
-    problem = AlipMpfcProblem(MpfcSettings(horizon=horizon, regularisation=0.0), condensed=False)
+@pytest.mark.parametrize("horizon,cost", [(2, "subspace"), (3, "subspace"), (2, "gait"), (3, "gait")])
+def test_solution_obeys_alip_dynamics_and_thesis_cost(horizon, cost):
+    problem = AlipMpfcProblem(MpfcSettings(horizon=horizon, regularisation=0.0, cost=cost), condensed=False)
     tick = _tick()
     data, res, z = _solve(problem, tick)
     s, L = problem.settings, problem.layout
