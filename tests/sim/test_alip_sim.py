@@ -4,7 +4,7 @@ import pytest
 
 from cfmpfc.control.mpfc import ControllerSettings, MpfcController
 from cfmpfc.sim.alip_sim import AlipSimSettings, simulate
-from cfmpfc.terrain import ConvexFoothold, FootholdSet, beam, stairs, stepping_stones
+from cfmpfc.terrain import ConvexFoothold, FootholdSet, beam, flat, stairs, stepping_stones
 
 
 def _walk(terrain, t_max=20.0, **kw):
@@ -41,3 +41,17 @@ def test_walks_beam_and_stairs():
     assert _walk(beam(), t_max=30.0).success
     assert _walk(stairs(depth=0.27, rise=0.15, up=True)).success
     assert _walk(stairs(depth=0.27, rise=0.15, up=False)).success
+
+
+def test_disturbances_are_applied_and_flat_ground_still_walks():
+    t = flat()
+    clean = _walk(t)
+    c = MpfcController(t.footholds, ControllerSettings())
+    noisy = simulate(t, c, AlipSimSettings(v_des=(0.375, 0.0), footstep_noise=0.01, state_noise=1.0),
+                     rng=np.random.default_rng(1))
+    assert noisy.success, noisy.reason
+    # the touchdowns differ from the undisturbed run (same plan otherwise)
+    n = min(len(clean.footsteps), len(noisy.footsteps))
+    assert np.abs(np.asarray(clean.footsteps[1:n]) - np.asarray(noisy.footsteps[1:n])).max() > 1e-3
+    with pytest.raises(ValueError, match="footstep_noise"):
+        AlipSimSettings(footstep_noise=-1.0)
