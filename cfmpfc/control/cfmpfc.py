@@ -36,7 +36,7 @@ class CfmpfcSettings:
     around the stance foot; ``limit_margin`` [rad] tolerated on measured joint angles."""
 
     iterations: int = 1
-    first_iterations: int = 3
+    first_iterations: int = 6
     foothold_radius: float = 2.0
     max_footholds: int = 40
     limit_margin: float = 0.02

@@ -15,17 +15,20 @@ every group g (footsteps). It is solved with thesis algorithm 3 over the sparse 
      pattern, only values and bounds change).
 
 Polish accuracy (the thesis needed 1000 OSQP iterations here and calls it its bottleneck):
-we do not ask the big QP for the membership accuracy. The polish runs on the same OSQP
-workspace warm-started from step 1's primal and dual solution, at real-time accuracy
-(``polish_eps`` 1e-3, at most ``polish_max_iter`` 100 iterations) with OSQP's active-set
-polishing on (an exact reduced-KKT solve when the iterations converge); then membership
-is made exact where it matters: each group whose polished point still violates its rows
-(by up to the QP's primal tolerance) is replaced by its weighted projection onto them, a
+three things together. (i) The NLP is told the projections (``restrict(regions,
+projected=...)``) and may write rows it knows to be active as equalities (CF-MPFC: the
+foothold's plane); OSQP penalises equality rows with a 1000x larger rho, which is what
+makes those rows converge in tens rather than a thousand iterations. (ii) The
+polish runs on the same OSQP workspace warm-started from step 1's primal and dual
+solution, at real-time accuracy (``polish_eps`` 1e-3, at most ``polish_max_iter``
+iterations) with OSQP's active-set polishing on. (iii) Membership is then made exact:
+each group whose polished point still violates its rows (by the QP's primal tolerance)
+is replaced by its weighted projection onto them, a
 3-variable QP solved by DAQP in microseconds (`_enforce`). The correction is reported
-(``last.correction``, bounded by the QP's primal residual, typically 1e-4 m) and so is
+(``last.correction``, typically below a few mm on the benchmark scenes) and so is
 the violation after it (``last.violation``, 0 up to round-off); a step whose violation
 still exceeds ``membership_tol`` is reported as a failed QP. The rows the correction
-perturbs (touchdown equalities, by the same 1e-4 m) are restored by the next iteration.
+perturbs (touchdown equalities, by the same amount) are restored by the next iteration.
 When step 1's points already lie in their chosen regions up to ``skip_polish_tol`` (1 mm;
 0 makes this exact: a convex QP whose optimum satisfies the added rows keeps that optimum)
 the polishing QP is skipped and only the membership correction applied (m = 0 only).
@@ -218,7 +221,10 @@ class AdmmSqpSolver(SqpSolver):
             info.projected, info.regions = np.asarray(pts, float), regions
             if min(regions, default=0) < 0:
                 raise RuntimeError("projection found no region")
-            self.inner.restrict(regions)
+            try:   # an NLP may use the projections to guess the active faces
+                self.inner.restrict(regions, projected=info.projected)
+            except TypeError:
+                self.inner.restrict(regions)
             Cv, lo_a, hi_a = self.inner.restriction_values()
             t_proj += time.perf_counter() - t0
             c_slot = np.bincount(self._slot_row, Cv * zg.ravel()[self._slot_var],

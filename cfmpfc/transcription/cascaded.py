@@ -296,18 +296,25 @@ class CascadedNlp:
                                       Stance(sigma * (-1) ** n)) for n in range(self.N - 1)])
 
     # -- membership (the convex restriction written into the slot rows) ------------------
-    def restrict(self, regions) -> None:
+    def restrict(self, regions, projected=None) -> None:
         """Restrict p_n (n >= 1) to foothold ``regions[n-1]`` of ``self.footholds``
         (None: release). Values only: the pattern never changes.
 
         Row slots per footstep: three identity rows (x, y, z), then ``slots`` general
         halfspace rows and one plane row. An axis-aligned rectangle on a horizontal plane
         (every terrain builder's stones) is written as bounds on the identity rows only,
-        so its Jacobian values never change (the QP is not refactorised for the polish);
-        the height is a slab of +-``Z_SLAB`` there (a width OSQP keeps as an inequality,
-        so the row's type never changes either) and exact in :meth:`restriction_exact`.
+        so its Jacobian values never change between the two QPs of an iteration; its
+        height row is an equality (a slab of +-``Z_SLAB`` when no projection is given)
+        and exact in :meth:`restriction_exact`.
         Any other foothold uses the general rows. Released rows: identity rows with
-        wide finite bounds (same type again), general rows open."""
+        wide finite bounds (same type again), general rows open.
+
+        ``projected`` given (the polish of algorithm 3): a rectangle's height row is an
+        exact equality in the QP. OSQP gives equality rows a 1000x larger penalty, which
+        is what makes the polish converge on the footstep height (the coordinate the
+        unconstrained step gets most wrong, e.g. a block's 20-30 cm) in tens rather than
+        a thousand iterations. (Fixing the faces a projection lies on as equalities too
+        converges faster still but pins footsteps to stone edges: they never step up.)"""
         m = self.settings.slots + 4
         self._mC[:] = self._mC_open
         self._mlo[:], self._mhi[:] = self._mlo_open, self._mhi_open
@@ -325,7 +332,10 @@ class CascadedNlp:
             box = _box_of(fh)
             if box is not None:
                 lo, hi = box
-                self._mlo[r0:r0 + 3], self._mhi[r0:r0 + 3] = lo - [0, 0, Z_SLAB], hi + [0, 0, Z_SLAB]
+                qlo, qhi = lo - [0, 0, Z_SLAB], hi + [0, 0, Z_SLAB]
+                if projected is not None:      # the plane: an equality row in the QP
+                    qlo[2], qhi[2] = lo[2], hi[2]
+                self._mlo[r0:r0 + 3], self._mhi[r0:r0 + 3] = qlo, qhi
                 self._elo[r0:r0 + 3], self._ehi[r0:r0 + 3] = lo, hi
                 continue
             if A.shape[0] > m - 4:
@@ -337,6 +347,7 @@ class CascadedNlp:
             self._mlo[r1 + len(c)] = self._mhi[r1 + len(c)] = float(fh.offset)
             self._elo[r1:r1 + len(rows)] = self._mlo[r1:r1 + len(rows)]
             self._ehi[r1:r1 + len(rows)] = self._mhi[r1:r1 + len(rows)]
+
         self.regions = regions
 
     def group_points(self, z: np.ndarray) -> np.ndarray:
@@ -477,12 +488,13 @@ class CascadedNlp:
 
     def shift_duals(self, y: np.ndarray, knots: int) -> np.ndarray | None:
         """Multipliers moved on by ``knots`` knots: whole-body rows by the whole-body map
-        (when it has one), the rest kept."""
+        (when it has one); the footstep, touchdown, stitching and ALIP rows start from zero
+        (their meaning moves with the footstep indices, a stale guess misleads the QP)."""
         if y is None or len(y) != self.structure.n_con or not hasattr(self.wb, "shift_duals"):
             return None
-        out = np.array(y, float)
+        out = np.zeros(self.structure.n_con)
         n = self.wb.structure.n_con
-        out[:n] = self.wb.shift_duals(out[:n], knots)
+        out[:n] = self.wb.shift_duals(np.asarray(y, float)[:n], knots)
         return out
 
 
