@@ -385,7 +385,7 @@ def build_yaml(sdf: dict, table: dict, dropped: list[dict], digest: str) -> str:
          "# Actuator figures (gear, torque, rotor inertia, velocity) and passive velocity",
          "# limits are public Cassie figures, not in the SDF (see cassie_convert.py).",
          "source:",
-         f"  package: example-robot-data",
+         "  package: example-robot-data",
          f"  file: robots/{PACKAGE}/robots/{SDF_NAME}",
          f"  sha256: {digest}",
          "  notice: NOTICE-cassie_description.txt",

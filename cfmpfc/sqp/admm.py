@@ -189,7 +189,7 @@ class Admm:
         if project is None:  # built per call (cached per regions tuple); counted as projection
             project = region_projector(self.problem, s.weights, self._proj_cache)
             t_proj = time.perf_counter() - t0
-        red, G = self._red, len(self.problem.groups)
+        red = self._red
         A, lo, hi, se = red.A, red.lo, red.hi, red.sense
         tol = s.primal_tol
         v, fv, flag, _ = bnb._daqp_solve(red.H, red.f, A, hi, lo, se, primal_tol=tol)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import enum
 import functools
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np

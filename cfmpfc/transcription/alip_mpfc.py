@@ -27,7 +27,7 @@ footsteps, ``u``, ``T`` and the slacks. :meth:`expand` maps a solution back to `
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 
 import numpy as np
 

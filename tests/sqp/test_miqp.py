@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from cfmpfc.sqp.miqp import (BnbSettings, BranchAndBound, BruteForce, GurobiMiqp, Group,
+from cfmpfc.sqp.miqp import (BnbSettings, BranchAndBound, GurobiMiqp, Group,
                              MiqpProblem, MiqpStatus, PeerSettings, Region, make_miqp_solver,
                              solve_miqp)
 from cfmpfc.sqp.timing import agreement, random_footstep_miqp, time_miqp_solvers

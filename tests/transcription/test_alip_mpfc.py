@@ -4,7 +4,6 @@ import pytest
 
 from cfmpfc.models.alip import AlipModel, Stance, VelocitySubspace, nominal_step
 from cfmpfc.sqp.miqp import make_miqp_solver
-from cfmpfc.sqp.qp import make_qp_solver
 from cfmpfc.terrain import ConvexFoothold, FootholdSet
 from cfmpfc.transcription.alip_mpfc import AlipMpfcProblem, MpfcSettings, MpfcTick
 
