@@ -147,7 +147,7 @@ def test_rollout_lands_footsteps_inside_stepping_stones(cassie, settings):
 @pytest.mark.parametrize("height", [0.20, 0.25, 0.30])
 def test_rollout_clears_block_edges_and_steps_up_and_down(cassie, settings, height):
     terrain = T.blocks(height, block_length=0.6)
-    ctl, ticks = rollout(cassie, terrain, settings, 0.1, 4.2)
+    ctl, ticks = rollout(cassie, terrain, settings, 0.1, 6.0)
     dist = TerrainDistance(terrain)
     gait = ctl.nlp.wb.gait
     worst_inner, worst = 1.0, 1.0
