@@ -66,7 +66,8 @@ def summary(x: np.ndarray) -> dict:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--ticks", type=int, default=40, help="measured ticks per scene (40)")
+    parser.add_argument("--ticks", type=int, default=120,
+                        help="measured ticks per scene (120: 6 s, the blocks step up and down)")
     parser.add_argument("--warmup", type=int, default=3, help="ticks before measuring (3)")
     parser.add_argument("--seed", type=int, default=1, help="stepping-stone terrain seed")
     parser.add_argument("--scenes", default=",".join(SCENES), help="comma-separated subset of "
