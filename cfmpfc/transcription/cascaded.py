@@ -50,36 +50,12 @@ from cfmpfc.models.alip import AlipModel, Stance, VelocitySubspace, nominal_step
 from cfmpfc.sqp.admm_sqp import Membership
 from cfmpfc.sqp.sqp import NlpStructure, NlpValues
 from cfmpfc.transcription.cascaded_functions import TD_AXIS, TD_ROWS, CascadedFunctions
+from cfmpfc.transcription.cascaded_membership import FootholdRestriction
 from cfmpfc.transcription.reference import GaitSettings
 from cfmpfc.transcription.whole_body import (KIN_CON, CostWeights, WholeBodyNlp,
                                              WholeBodySettings, _Blocks)
 
 INF = np.inf
-Z_SLAB = 1e-4        # half-width of a box foothold's height row in the QP [m]
-OPEN = 1e4           # bounds of released identity rows [m]
-
-
-def _box_of(fh):
-    """(lo, hi) xyz of an axis-aligned rectangle on a horizontal plane, else None."""
-    n = np.asarray(fh.normal, float)
-    if abs(n[2] - 1.0) > 1e-12:
-        return None
-    A, c = np.asarray(fh.A, float), np.asarray(fh.c, float)
-    lo, hi = np.full(3, -np.inf), np.full(3, np.inf)
-    for a, ci in zip(A, c):
-        ax = int(np.argmax(np.abs(a)))
-        if ax == 2 or np.sum(np.abs(a) > 1e-12) != 1:
-            return None
-        if a[ax] > 0:
-            hi[ax] = min(hi[ax], ci / a[ax])
-        else:
-            lo[ax] = max(lo[ax], ci / a[ax])
-    if not (np.all(np.isfinite(lo[:2])) and np.all(np.isfinite(hi[:2]))):
-        return None
-    lo[2] = hi[2] = float(fh.offset) / n[2]
-    return lo, hi
-
-
 def _default_whole_body() -> WholeBodySettings:
     weights = CostWeights()
     if "foothold" in {f.name for f in dataclasses.fields(CostWeights)}:
@@ -143,7 +119,7 @@ def stance_of(gait, t: float) -> tuple[int, int]:
     return int(ph.stance), int(ph.index // 2)
 
 
-class CascadedNlp:
+class CascadedNlp(FootholdRestriction):
     """The NLP (8.23) of fixed structure; `update` writes one tick's numbers."""
 
     def __init__(self, cassie, terrain, settings: CascadedSettings | None = None,
@@ -179,18 +155,7 @@ class CascadedNlp:
         self._wbv = NlpValues.allocate(wb.structure)
         self.footholds = None           # the candidate set `restrict` indexes into
         self.regions = None             # per footstep n >= 1 (None: membership rows off)
-        m = self.settings.slots + 4
-        nrow = self.c_member[0].stop - self.c_member[0].start
-        self._mC_open = np.zeros((nrow, 3))
-        self._mlo_open = np.full(nrow, -INF)
-        self._mhi_open = np.full(nrow, INF)
-        for g in range(N - 1):
-            self._mC_open[g * m:g * m + 3] = np.eye(3)
-            self._mlo_open[g * m:g * m + 3], self._mhi_open[g * m:g * m + 3] = -OPEN, OPEN
-        self._mC_open = self._mC_open.ravel()
-        self._mC = self._mC_open.copy()
-        self._mlo, self._mhi = self._mlo_open.copy(), self._mhi_open.copy()
-        self._elo, self._ehi = self._mlo.copy(), self._mhi.copy()
+        self._init_membership()
         self.values_ready = False
         self.build_s = time.perf_counter() - t0
 
@@ -294,76 +259,6 @@ class CascadedNlp:
         sigma = -1 if foot == 0 else 1                                    # Stance.LEFT = -1
         return np.array([nominal_step(np.array(s.velocity), self.t_s2s, s.stance_width,
                                       Stance(sigma * (-1) ** n)) for n in range(self.N - 1)])
-
-    # -- membership (the convex restriction written into the slot rows) ------------------
-    def restrict(self, regions, projected=None) -> None:
-        """Restrict p_n (n >= 1) to foothold ``regions[n-1]`` of ``self.footholds``
-        (None: release). Values only: the pattern never changes.
-
-        Row slots per footstep: three identity rows (x, y, z), then ``slots`` general
-        halfspace rows and one plane row. An axis-aligned rectangle on a horizontal plane
-        (every terrain builder's stones) is written as bounds on the identity rows only,
-        so its Jacobian values never change between the two QPs of an iteration; its
-        height row is an equality (a slab of +-``Z_SLAB`` when no projection is given)
-        and exact in :meth:`restriction_exact`.
-        Any other foothold uses the general rows. Released rows: identity rows with
-        wide finite bounds (same type again), general rows open.
-
-        ``projected`` given (the polish of algorithm 3): a rectangle's height row is an
-        exact equality in the QP. OSQP gives equality rows a 1000x larger penalty, which
-        is what makes the polish converge on the footstep height (the coordinate the
-        unconstrained step gets most wrong, e.g. a block's 20-30 cm) in tens rather than
-        a thousand iterations. (Fixing the faces a projection lies on as equalities too
-        converges faster still but pins footsteps to stone edges: they never step up.)"""
-        m = self.settings.slots + 4
-        self._mC[:] = self._mC_open
-        self._mlo[:], self._mhi[:] = self._mlo_open, self._mhi_open
-        self._elo, self._ehi = self._mlo.copy(), self._mhi.copy()
-        if regions is None:
-            self.regions = None
-            return
-        regions = tuple(int(i) for i in regions)
-        for g, i in enumerate(regions):
-            if i < 0:
-                continue
-            fh = self.footholds[i]
-            A, c = np.asarray(fh.A, float), np.asarray(fh.c, float)
-            r0 = g * m
-            box = _box_of(fh)
-            if box is not None:
-                lo, hi = box
-                qlo, qhi = lo - [0, 0, Z_SLAB], hi + [0, 0, Z_SLAB]
-                if projected is not None:      # the plane: an equality row in the QP
-                    qlo[2], qhi[2] = lo[2], hi[2]
-                self._mlo[r0:r0 + 3], self._mhi[r0:r0 + 3] = qlo, qhi
-                self._elo[r0:r0 + 3], self._ehi[r0:r0 + 3] = lo, hi
-                continue
-            if A.shape[0] > m - 4:
-                raise ValueError(f"foothold {i}: {A.shape[0]} halfspaces exceed the {m - 4} slots")
-            rows = np.vstack([A, fh.normal[None]])
-            r1 = r0 + 3
-            self._mC[3 * r1:3 * (r1 + len(rows))] = rows.ravel()
-            self._mhi[r1:r1 + len(c)] = c
-            self._mlo[r1 + len(c)] = self._mhi[r1 + len(c)] = float(fh.offset)
-            self._elo[r1:r1 + len(rows)] = self._mlo[r1:r1 + len(rows)]
-            self._ehi[r1:r1 + len(rows)] = self._mhi[r1:r1 + len(rows)]
-
-        self.regions = regions
-
-    def group_points(self, z: np.ndarray) -> np.ndarray:
-        return z[self.Pz[1:]]
-
-    def restriction_values(self):
-        """(C nonzeros, lo, hi) of the membership rows as the QP sees them."""
-        return self._mC, self._mlo, self._mhi
-
-    def restriction_exact(self):
-        """(C nonzeros, lo, hi) of the exact restriction (the height slab closed)."""
-        return self._mC, self._elo, self._ehi
-
-    def open_bounds(self):
-        """(lo, hi) of the released membership rows (the first QP of algorithm 3)."""
-        return self._mlo_open, self._mhi_open
 
     # -- evaluation ------------------------------------------------------------------------
     def evaluate(self, z: np.ndarray, out: NlpValues, derivatives: bool = True) -> None:

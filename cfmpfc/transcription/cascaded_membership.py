@@ -1,0 +1,125 @@
+"""Membership rows of the cascaded problem: the convex restriction of each footstep (8.23j).
+
+A mixin of `CascadedNlp` (kept apart so each module reads in one sitting): the fixed row
+slots of every footstep n >= 1 -- three identity rows (x, y, z), ``slots`` general
+halfspace rows and one plane row -- and the values `restrict` writes into them for the
+footholds the ADMM projection chose. This is the set-membership interface
+`cfmpfc.sqp.admm_sqp` uses (with ``membership`` and `group_points`).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+INF = np.inf
+Z_SLAB = 1e-4        # half-width of a box foothold's height row in the QP [m]
+OPEN = 1e4           # bounds of released identity rows [m]
+
+
+def _box_of(fh):
+    """(lo, hi) xyz of an axis-aligned rectangle on a horizontal plane, else None."""
+    n = np.asarray(fh.normal, float)
+    if abs(n[2] - 1.0) > 1e-12:
+        return None
+    A, c = np.asarray(fh.A, float), np.asarray(fh.c, float)
+    lo, hi = np.full(3, -np.inf), np.full(3, np.inf)
+    for a, ci in zip(A, c):
+        ax = int(np.argmax(np.abs(a)))
+        if ax == 2 or np.sum(np.abs(a) > 1e-12) != 1:
+            return None
+        if a[ax] > 0:
+            hi[ax] = min(hi[ax], ci / a[ax])
+        else:
+            lo[ax] = max(lo[ax], ci / a[ax])
+    if not (np.all(np.isfinite(lo[:2])) and np.all(np.isfinite(hi[:2]))):
+        return None
+    lo[2] = hi[2] = float(fh.offset) / n[2]
+    return lo, hi
+
+
+class FootholdRestriction:
+    """Slot-row values of the footstep restriction; needs ``settings.slots``, ``N``,
+    ``Pz``, ``c_member`` and ``footholds`` of the host NLP."""
+
+    def _init_membership(self):
+        m = self.settings.slots + 4
+        nrow = self.c_member[0].stop - self.c_member[0].start
+        self._mC_open = np.zeros((nrow, 3))
+        self._mlo_open = np.full(nrow, -INF)
+        self._mhi_open = np.full(nrow, INF)
+        for g in range(self.N - 1):
+            self._mC_open[g * m:g * m + 3] = np.eye(3)
+            self._mlo_open[g * m:g * m + 3], self._mhi_open[g * m:g * m + 3] = -OPEN, OPEN
+        self._mC_open = self._mC_open.ravel()
+        self._mC = self._mC_open.copy()
+        self._mlo, self._mhi = self._mlo_open.copy(), self._mhi_open.copy()
+        self._elo, self._ehi = self._mlo.copy(), self._mhi.copy()
+
+    # -- membership (the convex restriction written into the slot rows) ------------------
+    def restrict(self, regions, projected=None) -> None:
+        """Restrict p_n (n >= 1) to foothold ``regions[n-1]`` of ``self.footholds``
+        (None: release). Values only: the pattern never changes.
+
+        Row slots per footstep: three identity rows (x, y, z), then ``slots`` general
+        halfspace rows and one plane row. An axis-aligned rectangle on a horizontal plane
+        (every terrain builder's stones) is written as bounds on the identity rows only,
+        so its Jacobian values never change between the two QPs of an iteration; its
+        height row is an equality (a slab of +-``Z_SLAB`` when no projection is given)
+        and exact in :meth:`restriction_exact`.
+        Any other foothold uses the general rows. Released rows: identity rows with
+        wide finite bounds (same type again), general rows open.
+
+        ``projected`` given (the polish of algorithm 3): a rectangle's height row is an
+        exact equality in the QP. OSQP gives equality rows a 1000x larger penalty, which
+        is what makes the polish converge on the footstep height (the coordinate the
+        unconstrained step gets most wrong, e.g. a block's 20-30 cm) in tens rather than
+        a thousand iterations. (Fixing the faces a projection lies on as equalities too
+        converges faster still but pins footsteps to stone edges: they never step up.)"""
+        m = self.settings.slots + 4
+        self._mC[:] = self._mC_open
+        self._mlo[:], self._mhi[:] = self._mlo_open, self._mhi_open
+        self._elo, self._ehi = self._mlo.copy(), self._mhi.copy()
+        if regions is None:
+            self.regions = None
+            return
+        regions = tuple(int(i) for i in regions)
+        for g, i in enumerate(regions):
+            if i < 0:
+                continue
+            fh = self.footholds[i]
+            A, c = np.asarray(fh.A, float), np.asarray(fh.c, float)
+            r0 = g * m
+            box = _box_of(fh)
+            if box is not None:
+                lo, hi = box
+                qlo, qhi = lo - [0, 0, Z_SLAB], hi + [0, 0, Z_SLAB]
+                if projected is not None:      # the plane: an equality row in the QP
+                    qlo[2], qhi[2] = lo[2], hi[2]
+                self._mlo[r0:r0 + 3], self._mhi[r0:r0 + 3] = qlo, qhi
+                self._elo[r0:r0 + 3], self._ehi[r0:r0 + 3] = lo, hi
+                continue
+            if A.shape[0] > m - 4:
+                raise ValueError(f"foothold {i}: {A.shape[0]} halfspaces exceed the {m - 4} slots")
+            rows = np.vstack([A, fh.normal[None]])
+            r1 = r0 + 3
+            self._mC[3 * r1:3 * (r1 + len(rows))] = rows.ravel()
+            self._mhi[r1:r1 + len(c)] = c
+            self._mlo[r1 + len(c)] = self._mhi[r1 + len(c)] = float(fh.offset)
+            self._elo[r1:r1 + len(rows)] = self._mlo[r1:r1 + len(rows)]
+            self._ehi[r1:r1 + len(rows)] = self._mhi[r1:r1 + len(rows)]
+
+        self.regions = regions
+
+    def group_points(self, z: np.ndarray) -> np.ndarray:
+        return z[self.Pz[1:]]
+
+    def restriction_values(self):
+        """(C nonzeros, lo, hi) of the membership rows as the QP sees them."""
+        return self._mC, self._mlo, self._mhi
+
+    def restriction_exact(self):
+        """(C nonzeros, lo, hi) of the exact restriction (the height slab closed)."""
+        return self._mC, self._elo, self._ehi
+
+    def open_bounds(self):
+        """(lo, hi) of the released membership rows (the first QP of algorithm 3)."""
+        return self._mlo_open, self._mhi_open
