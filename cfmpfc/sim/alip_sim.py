@@ -66,6 +66,7 @@ def simulate(terrain: Terrain, controller: MpfcController, settings: AlipSimSett
     s = controller.settings.mpfc
     model, A_r, B_r = controller.problem.model, controller.problem.A_r, controller.problem.B_r
     dt = 1.0 / settings.control_rate
+    Ad_dt, Bd_dt = model.Ad(dt), model.Bd(dt)
     v_des = np.asarray(settings.v_des, float)
     noise_scale = np.array([0.01, 0.01, 1.0, 1.0])
 
@@ -87,7 +88,10 @@ def simulate(terrain: Terrain, controller: MpfcController, settings: AlipSimSett
             run.solve_times.append(out.solve_time)
         u = float(np.clip(out.ankle_torque, -s.u_max, s.u_max))
         h = min(dt, max(out.t_remaining, 0.0))
-        x = model.Ad(h) @ x + model.Bd(h) * u
+        if h == dt:  # the usual tick: reuse the exact single-stance map
+            x = Ad_dt @ x + Bd_dt * u
+        else:
+            x = model.Ad(h) @ x + model.Bd(h) * u
         t += h
         t_touch += h
         run.com_path.append((p[:2] + x[:2]).tolist())
