@@ -55,25 +55,16 @@ def time_miqp_solvers(problems, solvers=("bnb", "gurobi", "daqp_bnb"), repeats: 
             out[name] = SolverTimes(name, np.array([]), np.array([]), np.array([]), [], False,
                                     f"{name} is not available (package or licence missing)")
             continue
-        best = [None] * len(problems)
-        for _ in range(max(1, repeats)):
-            for k, p in enumerate(problems):
-                t0 = time.perf_counter()
-                solver.setup(p)
-                t1 = time.perf_counter()
-                r = solver.solve()
-                t2 = time.perf_counter()
-                if best[k] is None or t2 - t0 < best[k][0]:
-                    best[k] = (t2 - t0, t2 - t1, r)
+        best = _fastest_runs(solver, problems, repeats)
         out[name] = SolverTimes(name, np.array([b[0] for b in best]), np.array([b[1] for b in best]),
                                 np.array([b[2].objective for b in best]), [b[2].status for b in best])
     return out
 
 
-def _time_admm(problems, repeats, settings) -> SolverTimes:
-    """ADMM core (setup + QPs + bookkeeping) = wall time minus the projector's share."""
-    from cfmpfc.sqp.admm import Admm
-    solver = Admm(settings)
+def _fastest_runs(solver, problems, repeats, excluded=lambda r: 0.0) -> list:
+    """Per instance, over ``repeats`` passes in order, the fastest run as
+    ``(total, solve, result, excluded, setup)``; ``excluded(result)`` seconds (e.g. the
+    caller's projector) are taken out of total and solve."""
     best = [None] * len(problems)
     for _ in range(max(1, repeats)):
         for k, p in enumerate(problems):
@@ -82,10 +73,17 @@ def _time_admm(problems, repeats, settings) -> SolverTimes:
             t1 = time.perf_counter()
             r = solver.solve()
             t2 = time.perf_counter()
-            proj = r.timings.get("projection", 0.0)
-            core = t2 - t0 - proj
-            if best[k] is None or core < best[k][0]:
-                best[k] = (core, t2 - t1 - proj, r, proj, t1 - t0)
+            skip = excluded(r)
+            if best[k] is None or t2 - t0 - skip < best[k][0]:
+                best[k] = (t2 - t0 - skip, t2 - t1 - skip, r, skip, t1 - t0)
+    return best
+
+
+def _time_admm(problems, repeats, settings) -> SolverTimes:
+    """ADMM core (setup + QPs + bookkeeping) = wall time minus the projector's share."""
+    from cfmpfc.sqp.admm import Admm
+    solver = Admm(settings)
+    best = _fastest_runs(solver, problems, repeats, lambda r: r.timings.get("projection", 0.0))
     parts = {"projection": np.array([b[3] for b in best]), "setup": np.array([b[4] for b in best]),
              "initial": np.array([b[2].timings.get("initial", 0.0) for b in best]),
              "polish": np.array([b[2].timings.get("polish", 0.0) for b in best])}
