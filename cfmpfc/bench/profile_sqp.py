@@ -86,7 +86,8 @@ def _scenario(name, cassie, functions, settings, mpc_settings, ticks):
         viol.append(tick.sqp.violation)          # of the plan the tick returns
         x.append((t, q[0], q[2]))
     x = np.array(x)
-    speed = float(np.polyfit(x[x[:, 0] >= 0.6, 0], x[x[:, 0] >= 0.6, 1], 1)[0]) if len(x) > 5 else np.nan
+    late = x[x[:, 0] >= 0.6] if len(x) else x
+    speed = float(np.polyfit(late[:, 0], late[:, 1], 1)[0]) if len(late) > 5 else np.nan
     out = {f"{k}_ms": stats(rec[k]) for k, _ in SUBTASKS}
     out.update({"ticks": len(rec["total"]), "qp_iterations": stats(qp_it),
                 "violation": stats(viol), "statuses": statuses, "speed_mps": speed,

@@ -7,6 +7,14 @@ into their ``data`` and hands over only the value arrays; the solver's symbolic
 factorisation is reused. Results and statuses are `qp.py`'s `QpResult` / `QpStatus`, so
 both layers speak the same language.
 
+Released rows keep their type (OSQP): OSQP gives equality rows a 1000x larger rho, so a row
+switching between equality, inequality and "no bounds" changes the KKT diagonal and costs a
+second factorisation on top of the one new matrix values cost anyway. An SQP whose contact
+schedule moves by a knot per tick switches dozens of rows every tick. The adapter therefore
+never hands OSQP a row with both bounds infinite: such a released row gets zero
+coefficients and the bounds of the type it last had (``0 = 0`` or ``-1 <= 0 <= 1``), which
+imposes nothing, exactly as no bounds do, and keeps the type (``stable_types``).
+
 Presets: :meth:`SparseQpSettings.real_time` (OSQP at 1e-3 accuracy, no polishing, few
 iterations: one real-time iteration per control tick) and :meth:`SparseQpSettings.accurate`
 (tight tolerances and polishing: solve-to-tolerance).
@@ -40,6 +48,13 @@ class SparseQpSettings:
     adaptive_rho_interval: int = 25
     check_termination: int = 5
     scaling: int = 10
+    rho_is_vec: bool = True           # OSQP: a 1000x rho on equality rows (a row changing
+                                      # type then costs a second factorisation)
+    eps_prim_inf: float = 1e-4
+    eps_dual_inf: float = 1e-4
+    stable_types: bool = True         # released rows keep their OSQP type (module docstring)
+    column_scaling: str = "jacobi"    # "jacobi": variables scaled by 1/sqrt(P_ii); "none"
+    scaling_floor: float = 1e-6       # P_ii below this count as this (caps the scale at 1e3)
     warm_start: bool = True
     warm_start_primal: bool = False   # False: start from x = 0 (an SQP step shrinks as it
                                       # converges) and the previous duals
@@ -48,7 +63,11 @@ class SparseQpSettings:
     def __post_init__(self):
         if self.backend not in BACKENDS:
             raise ValueError(f"SparseQpSettings.backend: expected one of {BACKENDS}, got {self.backend!r}")
-        for name in ("eps_abs", "rho", "sigma", "alpha"):
+        if self.column_scaling not in ("jacobi", "none"):
+            raise ValueError("SparseQpSettings.column_scaling: expected 'jacobi' or 'none', "
+                             f"got {self.column_scaling!r}")
+        for name in ("eps_abs", "rho", "sigma", "alpha", "eps_prim_inf", "eps_dual_inf",
+                     "scaling_floor"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise ValueError(f"SparseQpSettings.{name}: expected > 0, got {v!r}")
@@ -63,7 +82,13 @@ class SparseQpSettings:
 
     @classmethod
     def real_time(cls, **kw) -> "SparseQpSettings":
-        return cls(**kw)
+        """One QP per control tick: a fixed rho (OSQP's adaptation refactorises the KKT
+        system mid-solve, ~2.5 ms each at whole-body size), a termination check every 15
+        iterations and at most 30 iterations: with the Jacobi column scaling that is
+        enough for the plan to walk at the commanded speed (`cfmpfc profile sqp`)."""
+        base = dict(adaptive_rho=False, rho=0.1, check_termination=15, max_iter=30)
+        base.update(kw)
+        return cls(**base)
 
     @classmethod
     def accurate(cls, **kw) -> "SparseQpSettings":
@@ -75,33 +100,79 @@ class SparseQpSettings:
 
 class FixedPatternQp:
     """min 1/2 x'Px + q'x s.t. l <= Ax <= u with P (upper triangle) and A CSC of fixed
-    pattern; `update` takes value arrays in the CSC ``data`` order."""
+    pattern; `update` takes value arrays in the CSC ``data`` order. The matrices passed in
+    are only read (their patterns); values are copied.
+
+    Column scaling (``column_scaling="jacobi"``): the backend solves for x~ = x / d with
+    d_i = 1 / sqrt(max(P_ii, scaling_floor)), recomputed whenever P changes. Why: in a
+    Gauss-Newton QP of a robot the curvature differs by five orders of magnitude between
+    states (weights ~1) and forces or torques (weights ~1e-5); OSQP's Ruiz equilibration
+    of the KKT matrix does not undo that, and at a real-time budget of ~45 ADMM iterations
+    the unscaled step is off by ~95 % against ~5 % scaled (whole-body Cassie QPs).
+    Multipliers are unchanged by a column scaling, so dual warm starts carry over."""
 
     def __init__(self, P: sp.csc_matrix, q, A: sp.csc_matrix, l, u,
                  settings: SparseQpSettings | None = None):
         self.settings = settings or SparseQpSettings()
         self.n, self.m = P.shape[0], A.shape[0]
-        self.P, self.A = P, A
+        self.P = sp.csc_matrix((P.data.copy(), P.indices.copy(), P.indptr.copy()), shape=P.shape)
+        self.A = sp.csc_matrix((A.data.copy(), A.indices.copy(), A.indptr.copy()), shape=A.shape)
+        self._Pu, self._Au = P.data.astype(float).copy(), A.data.astype(float).copy()
+        self._qu = np.asarray(q, float).copy()
+        self._pcol = np.repeat(np.arange(self.n), np.diff(P.indptr))
+        self._acol = np.repeat(np.arange(self.n), np.diff(A.indptr))
+        self._pdiag = np.flatnonzero(P.indices == self._pcol)
+        self._diag_cols = self._pcol[self._pdiag]
+        self.d = np.ones(self.n)
+        self._rescale()
+        self._row_of_nz = A.indices
+        self._eq_kind = np.ones(self.m, bool)      # type of each row when last bound
+        self._released = np.zeros(self.m, bool)
         self._setup_s = 0.0
         t0 = time.perf_counter()
         if self.settings.backend == "osqp":
-            self._setup_osqp(q, l, u)
+            self._setup_osqp(l, u)
         else:
-            self._setup_prox(q, l, u)
+            self._setup_prox(l, u)
         self._setup_s = time.perf_counter() - t0
 
+    # -- scaling -------------------------------------------------------------------------
+    def _rescale(self) -> bool:
+        """Recompute d from the current P; True if it changed."""
+        if self.settings.column_scaling == "none":
+            return False
+        diag = np.zeros(self.n)
+        diag[self._diag_cols] = self._Pu[self._pdiag]
+        d = 1.0 / np.sqrt(np.maximum(diag, self.settings.scaling_floor))
+        changed = not np.array_equal(d, self.d)
+        self.d = d
+        return changed
+
+    def _scaled_P(self):
+        return self._Pu * self.d[self.P.indices] * self.d[self._pcol]
+
+    def _scaled_A(self):
+        Ax = self._Au * self.d[self._acol]
+        if self._released.any():
+            Ax = np.where(self._released[self._row_of_nz], 0.0, Ax)
+        return Ax
+
     # -- OSQP ----------------------------------------------------------------------------
-    def _setup_osqp(self, q, l, u):
+    def _setup_osqp(self, l, u):
         import osqp
         s = self.settings
+        l, u = self._stabilise(np.asarray(l, float), np.asarray(u, float))
+        self.P.data[:] = self._scaled_P()
+        self.A.data[:] = self._scaled_A()
         self._osqp = osqp.OSQP()
-        self._osqp.setup(self.P, np.asarray(q, float), self.A, np.clip(l, -INF, INF),
-                         np.clip(u, -INF, INF), eps_abs=s.eps_abs, eps_rel=s.eps_rel,
-                         max_iter=s.max_iter, polishing=s.polishing, rho=s.rho, sigma=s.sigma,
-                         alpha=s.alpha, adaptive_rho=s.adaptive_rho,
+        self._osqp.setup(self.P, self.d * self._qu, self.A, l, u, eps_abs=s.eps_abs,
+                         eps_rel=s.eps_rel, max_iter=s.max_iter, polishing=s.polishing,
+                         rho=s.rho, sigma=s.sigma, alpha=s.alpha, adaptive_rho=s.adaptive_rho,
                          adaptive_rho_interval=s.adaptive_rho_interval,
                          check_termination=s.check_termination, scaling=s.scaling,
-                         warm_starting=s.warm_start, verbose=s.verbose)
+                         rho_is_vec=s.rho_is_vec, eps_prim_inf=s.eps_prim_inf,
+                         eps_dual_inf=s.eps_dual_inf, warm_starting=s.warm_start,
+                         verbose=s.verbose)
         S = osqp.SolverStatus
         self._status = {S.OSQP_SOLVED: QpStatus.SOLVED,
                         S.OSQP_SOLVED_INACCURATE: QpStatus.SOLVED_INACCURATE,
@@ -111,17 +182,36 @@ class FixedPatternQp:
                         S.OSQP_DUAL_INFEASIBLE_INACCURATE: QpStatus.UNBOUNDED,
                         S.OSQP_MAX_ITER_REACHED: QpStatus.MAX_ITER}
 
+    def _stabilise(self, l, u):
+        """OSQP bounds with released rows type-stable (module docstring); sets the mask
+        of released rows whose coefficients `_scaled_A` zeroes."""
+        l, u = np.clip(l, -INF, INF), np.clip(u, -INF, INF)
+        if not self.settings.stable_types:
+            return l, u
+        released = (l <= -INF) & (u >= INF)
+        bound = ~released
+        self._eq_kind[bound] = (u[bound] - l[bound]) < 1e-9
+        eq = released & self._eq_kind
+        ineq = released & ~self._eq_kind
+        l, u = l.copy(), u.copy()
+        l[eq] = u[eq] = 0.0
+        l[ineq], u[ineq] = -1.0, 1.0
+        self._released = released
+        return l, u
+
     # -- ProxSuite (all rows as l <= Cx <= u, so switching a row between equality and
     #    inequality never changes the structure) -----------------------------------------
-    def _setup_prox(self, q, l, u):
+    def _setup_prox(self, l, u):
         import proxsuite
         s = self.settings
         self._full, self._full_map = _symmetric(self.P)              # ProxSuite wants all of H
+        self._full.data[:] = self._scaled_P()[self._full_map]
+        self.A.data[:] = self._scaled_A()
         self._qp = proxsuite.proxqp.sparse.QP(self.n, 0, self.m)
         st = self._qp.settings
         st.eps_abs, st.eps_rel, st.max_iter, st.verbose = s.eps_abs, s.eps_rel, s.max_iter, s.verbose
         st.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-        self._qp.init(self._full, np.asarray(q, float), None, None, self.A,
+        self._qp.init(self._full, self.d * self._qu, None, None, self.A,
                       np.clip(l, -1e20, 1e20), np.clip(u, -1e20, 1e20))
         O = proxsuite.proxqp.QPSolverOutput
         self._status = {O.PROXQP_SOLVED: QpStatus.SOLVED,
@@ -132,32 +222,43 @@ class FixedPatternQp:
 
     def update(self, Px=None, q=None, Ax=None, l=None, u=None) -> None:
         t0 = time.perf_counter()
+        if (l is None) != (u is None):
+            raise ValueError("FixedPatternQp.update: give l and u together")
+        if Px is not None:
+            self._Pu = np.array(Px, float)
+        if q is not None:
+            self._qu = np.array(q, float)
+        if Ax is not None:
+            self._Au = np.array(Ax, float)
+        rescaled = self._rescale() if Px is not None else False
+        new_P = Px is not None
+        new_q = q is not None or rescaled
+        new_A = Ax is not None or rescaled
         if self.settings.backend == "osqp":
             kw = {}
-            if q is not None:
-                kw["q"] = q
             if l is not None:
-                kw["l"] = np.clip(l, -INF, INF)
-            if u is not None:
-                kw["u"] = np.clip(u, -INF, INF)
-            if Px is not None:
-                kw["Px"] = Px
-            if Ax is not None:
-                kw["Ax"] = Ax
+                before = self._released
+                kw["l"], kw["u"] = self._stabilise(np.asarray(l, float), np.asarray(u, float))
+                new_A = new_A or not np.array_equal(before, self._released)
+            if new_q:
+                kw["q"] = self.d * self._qu
+            if new_P:
+                kw["Px"] = self._scaled_P()
+            if new_A:
+                kw["Ax"] = self._scaled_A()
             self._osqp.update(**kw)
         else:
             kw = {}
-            if Px is not None:
-                self._full.data[:] = Px[self._full_map]
+            if new_P:
+                self._full.data[:] = self._scaled_P()[self._full_map]
                 kw["H"] = self._full
-            if Ax is not None:
-                self.A.data[:] = Ax
+            if new_A:
+                self.A.data[:] = self._scaled_A()
                 kw["C"] = self.A
-            if q is not None:
-                kw["g"] = q
+            if new_q:
+                kw["g"] = self.d * self._qu
             if l is not None:
                 kw["l"] = np.clip(l, -1e20, 1e20)
-            if u is not None:
                 kw["u"] = np.clip(u, -1e20, 1e20)
             self._qp.update(**kw, update_preconditioner=True)
         self._setup_s = time.perf_counter() - t0
@@ -175,12 +276,12 @@ class FixedPatternQp:
                 import osqp
                 status = self._status.get(osqp.SolverStatus(r.info.status_val),
                                           QpStatus.NUMERICAL_ERROR)
-                x, y, it = np.array(r.x), np.array(r.y), int(r.info.iter)
+                x, y, it = self.d * np.array(r.x), np.array(r.y), int(r.info.iter)
             else:
                 self._qp.solve()
                 r = self._qp.results
                 status = self._status.get(r.info.status, QpStatus.NUMERICAL_ERROR)
-                x, y, it = np.array(r.x), np.array(r.z), int(r.info.iter)
+                x, y, it = self.d * np.array(r.x), np.array(r.z), int(r.info.iter)
         except Exception:  # a backend failure is a status, never an exception
             status, x, y, it = QpStatus.NUMERICAL_ERROR, None, None, 0
         if x is not None and not np.all(np.isfinite(x)):

@@ -13,11 +13,13 @@ Constraints, all written as ``lo <= c(z) <= hi``:
   inverse dynamics (8.18c) through the symbolic RNEA with a = (v_{k+1} - v_k)/h_k, all 18
     rows while u exists, only the 8 unactuated rows (pelvis, tarsi) afterwards;
   loop-closure velocity J_h v = 0 (8.18d) and contact no-slip J_c,i v = 0 (8.18e), knots
-    1..K (the measured x_0 is data, not a decision); zero force off contact;
+    1..K (the measured x_0 is data, not a decision);
   touchdown: toe and heel heights equal the surface under them at the first contact knot
     (on flat ground the no-slip rows alone leave the landing height free);
   friction (mu 0.6): the inscribed pyramid |f_x|, |f_y| <= mu/sqrt(2) f_z, f_z >= 0, exact
-    (linear) in the QP because forces are in world axes and surfaces are horizontal;
+    (linear) in the QP because forces are in world axes and surfaces are horizontal; off
+    contact the same rows with slope -1 (|f_x|, |f_y| <= -f_z, f_z >= 0: f = 0), so no row
+    changes type when the schedule moves;
   joint limits (knots 1..K) and torque limits.
 Costs (8.15-8.17) are least-squares residuals ``r`` with J = 1/2 |r|^2, so the Gauss-Newton
 Hessian R'R is exact for them: orientation error via the log map, q, v, lambda, u against
@@ -507,8 +509,6 @@ class WholeBodyNlp:
         frows = np.concatenate([fr + 5 * p for p in range(4 * K)])
         fcols = np.concatenate([self.LC.reshape(4 * K, 3)[p][fc] for p in range(4 * K)])
         self.c_fric = con.add(20 * K, frows, fcols)
-        self._fric_M = np.zeros((5, 3))
-        self._fric_M[fr, fc] = self._fric_vals
         self._dual_src = self._dual_shift_map(con.n)
         rr, rc = res.arrays()
         cr, cc = con.arrays()
@@ -642,12 +642,18 @@ class WholeBodyNlp:
         hi[self.c_joint[0]] = np.tile(c.q_upper, K)
         lo[self.c_torque[0]] = np.tile(-c.u_limit, nt)
         hi[self.c_torque[0]] = np.tile(c.u_limit, nt)
+        # friction rows keep their bounds (f_z >= 0, four rows <= 0); off contact the
+        # pyramid's slope turns negative, |f_t| <= -f_z, which leaves only f = 0: zero force
+        # without switching rows to equalities (see `cfmpfc.sqp.sparse_qp`, stable types)
         fl = np.full((K * 4, 5), -INF)
         fh = np.zeros((K * 4, 5))
-        on = contact[:K].ravel()
-        fl[:, 0] = 0.0
-        fh[:, 0] = np.where(on, INF, 0.0)
+        fl[:, 0], fh[:, 0] = 0.0, INF
         lo[self.c_fric[0]], hi[self.c_fric[0]] = fl.ravel(), fh.ravel()
+        slope = np.where(contact[:K].ravel(), self.settings.mu / np.sqrt(2), -1.0)
+        vals = np.tile(self._fric_vals, (4 * K, 1))
+        vals[:, [2, 4, 6, 8]] = -slope[:, None]
+        self._const_C[self.c_fric[1]] = vals.ravel()
+        self._fric_slope = slope
         self.values_ready = True
 
     def evaluate(self, z: np.ndarray, out: NlpValues, derivatives: bool = True) -> None:
@@ -696,7 +702,10 @@ class WholeBodyNlp:
         c[self.c_kin[0]] = kr_[self._kin_val_rows]
         c[self.c_joint[0]] = Q[7:, 1:].T.ravel()
         c[self.c_torque[0]] = U.T.ravel()
-        c[self.c_fric[0]] = (self._fric_M @ LC.T.reshape(4 * K, 3).T).T.ravel()
+        f = LC.T.reshape(4 * K, 3)
+        fz = self._fric_slope * f[:, 2]
+        c[self.c_fric[0]] = np.column_stack([f[:, 2], f[:, 0] - fz, -f[:, 0] - fz,
+                                             f[:, 1] - fz, -f[:, 1] - fz]).ravel()
         out.lo[:], out.hi[:] = self.lo, self.hi
         if not derivatives:
             return

@@ -197,12 +197,15 @@ def rolling(cassie, functions, settings, terrain, ticks, qp):
     return nlp, mpc, log
 
 
-def test_real_time_iterations_walk(cassie, functions, settings):
+@pytest.mark.parametrize("budget", ["accurate", "real_time"])
+def test_real_time_iterations_walk(cassie, functions, settings, budget):
     """Rolling the state along the plan, one SQP iteration per tick: the feet alternate on
-    the schedule and the pelvis advances at the commanded speed (within 20 %)."""
+    the schedule and the pelvis advances at the commanded speed (within 20 %), both with
+    accurate QPs and with the real-time preset (30 OSQP iterations per tick)."""
     walk = dataclasses.replace(settings, weights=CostWeights(foothold=10.0))
-    nlp, _, log = rolling(cassie, functions, walk, flat(), 40,
-                          SparseQpSettings.real_time(eps_abs=1e-4, eps_rel=1e-4, max_iter=4000))
+    qp = (SparseQpSettings.real_time(eps_abs=1e-4, eps_rel=1e-4, max_iter=4000)
+          if budget == "accurate" else SparseQpSettings.real_time())
+    nlp, _, log = rolling(cassie, functions, walk, flat(), 40, qp)
     times = np.array([e[0] for e in log])
     x = np.array([e[1][0] for e in log])
     z = np.array([e[2] for e in log])
