@@ -89,6 +89,7 @@ class CfMpfc:
         self._W = np.sqrt(np.asarray(self.settings.solver.admm.weights, float))
         self.plan: CascadedPlan | None = None
         self.footholds: FootholdSet | None = None
+        self._candidate_set: FootholdSet | None = None
 
     def reset(self) -> None:
         self.plan = None
@@ -126,6 +127,13 @@ class CfMpfc:
         if len(near) == 0:
             return FootholdSet([]), dropped, (f"no foothold within {self.settings.foothold_radius} m "
                                               "of the stance foot")
+        # the same footholds as last tick: keep that set, whose projection data are cached
+        # (the previous set holds its footholds, so their ids cannot have been reused)
+        prev = self._candidate_set
+        if prev is not None and len(prev) == len(near) and all(
+                a is b for a, b in zip(prev.footholds, near.footholds)):
+            near = prev
+        self._candidate_set = near
         return near, dropped, (f"dropped {dropped} invalid footholds" if dropped else "")
 
     # -- the tick --------------------------------------------------------------------

@@ -72,12 +72,18 @@ class AdmmSqpSettings:
     (0.3, 1, 0.3)). ``polish_qp``: accuracy of the polishing QP. ``membership_tol``: the
     largest membership-row violation of a polished step that counts as inside."""
 
-    sqp: SqpSettings = field(default_factory=lambda: SqpSettings(max_iter=1))
+    # rho 0.03 rather than the whole-body preset's 0.1: the footstep, touchdown and ALIP
+    # rows converge better at the real-time budget (open-loop rollouts over stones and
+    # blocks of `tests/control/test_cfmpfc.py`)
+    sqp: SqpSettings = field(default_factory=lambda: SqpSettings(
+        max_iter=1, qp=SparseQpSettings.real_time(rho=0.03)))
     admm: AdmmSettings = field(default_factory=AdmmSettings)
     polish_eps: float = 1e-3
-    polish_max_iter: int = 40
+    polish_max_iter: int = 30
     membership_tol: float = 1e-3
     skip_polish_tol: float = 1e-3
+    polish_from_projection: bool = True   # polish starts from step 1 with the points projected
+    polish_active_set: bool = False       # OSQP's active-set polish inside the polishing QP
 
     def __post_init__(self):
         if not isinstance(self.sqp, SqpSettings):
@@ -175,9 +181,9 @@ class AdmmSqpSolver(SqpSolver):
             zg = np.asarray(self.inner.group_points(self._fn_z()), float)
             l0, u0 = l.copy(), u.copy()
             if hasattr(self.inner, "open_bounds"):   # released rows that keep their type
-                lo_o, hi_o = self.inner.open_bounds()
                 c_now = np.bincount(self._slot_row, Ax[self._slot_csc] * zg.ravel()[self._slot_var],
                                     minlength=len(rows))
+                lo_o, hi_o = self.inner.open_bounds(c_now)
                 l0[rows], u0[rows] = lo_o - c_now, hi_o - c_now
             else:
                 l0[rows], u0[rows] = -np.inf, np.inf
@@ -244,6 +250,10 @@ class AdmmSqpSolver(SqpSolver):
                     Ax2 = Ax.copy()
                     Ax2[self._slot_csc] = Cv
                     self.qp.update(Ax=Ax2, l=l2, u=u2)
+                if st.polish_from_projection and hasattr(self.qp, "warm_start"):
+                    x0 = d.copy()            # the first QP's step with the footsteps moved
+                    x0[steps] = info.projected - zg
+                    self.qp.warm_start(x0, res.y)
                 res = self._polish()
                 iters.append(res.iterations)
             info.qp_iterations = tuple(iters)
@@ -312,7 +322,7 @@ class AdmmSqpSolver(SqpSolver):
             return qp.solve()
         base = self.settings.qp
         osqp_ws.update_settings(eps_abs=st.polish_eps, eps_rel=st.polish_eps,
-                                max_iter=st.polish_max_iter, polishing=True)
+                                max_iter=st.polish_max_iter, polishing=st.polish_active_set)
         try:
             return qp.solve()
         finally:

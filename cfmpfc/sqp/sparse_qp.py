@@ -54,7 +54,7 @@ class SparseQpSettings:
     eps_dual_inf: float = 1e-4
     stable_types: bool = True         # released rows keep their OSQP type (module docstring)
     column_scaling: str = "jacobi"    # "jacobi": variables scaled by 1/sqrt(P_ii); "none"
-    scaling_floor: float = 1e-6       # P_ii below this count as this (caps the scale at 1e3)
+    scaling_floor: float = 1e-7       # P_ii below this (regularisation only): left unscaled
     warm_start: bool = True
     warm_start_primal: bool = False   # False: start from x = 0 (an SQP step shrinks as it
                                       # converges) and the previous duals
@@ -84,9 +84,11 @@ class SparseQpSettings:
     def real_time(cls, **kw) -> "SparseQpSettings":
         """One QP per control tick: a fixed rho (OSQP's adaptation refactorises the KKT
         system mid-solve, ~2.5 ms each at whole-body size), a termination check every 15
-        iterations and at most 30 iterations: with the Jacobi column scaling that is
-        enough for the plan to walk at the commanded speed (`cfmpfc profile sqp`)."""
-        base = dict(adaptive_rho=False, rho=0.1, check_termination=15, max_iter=30)
+        iterations, at most 30 iterations and 3 Ruiz passes (OSQP redoes its equilibration
+        on every matrix update: 10 passes cost ~1 ms at whole-body size, and after the
+        Jacobi column scaling 3 do as well). Measured with `cfmpfc profile sqp`: the plan
+        walks at the commanded speed."""
+        base = dict(adaptive_rho=False, rho=0.1, check_termination=15, max_iter=30, scaling=3)
         base.update(kw)
         return cls(**base)
 
@@ -104,7 +106,10 @@ class FixedPatternQp:
     are only read (their patterns); values are copied.
 
     Column scaling (``column_scaling="jacobi"``): the backend solves for x~ = x / d with
-    d_i = 1 / sqrt(max(P_ii, scaling_floor)), recomputed whenever P changes. Why: in a
+    d_i = 1 / sqrt(P_ii), recomputed whenever P changes; a variable without curvature
+    (P_ii below ``scaling_floor``: regularisation only, e.g. a footstep height no cost
+    term sees) keeps d_i = 1, since its scale is unknown and a large d_i would weaken
+    the equalities it appears in. Why: in a
     Gauss-Newton QP of a robot the curvature differs by five orders of magnitude between
     states (weights ~1) and forces or torques (weights ~1e-5); OSQP's Ruiz equilibration
     of the KKT matrix does not undo that, and at a real-time budget of ~45 ADMM iterations
@@ -143,7 +148,8 @@ class FixedPatternQp:
             return False
         diag = np.zeros(self.n)
         diag[self._diag_cols] = self._Pu[self._pdiag]
-        d = 1.0 / np.sqrt(np.maximum(diag, self.settings.scaling_floor))
+        floor = self.settings.scaling_floor
+        d = np.where(diag >= floor, 1.0 / np.sqrt(np.maximum(diag, floor)), 1.0)
         changed = not np.array_equal(d, self.d)
         self.d = d
         return changed
@@ -262,6 +268,15 @@ class FixedPatternQp:
                 kw["u"] = np.clip(u, -1e20, 1e20)
             self._qp.update(**kw, update_preconditioner=True)
         self._setup_s = time.perf_counter() - t0
+
+    def warm_start(self, x: np.ndarray, y: np.ndarray | None = None) -> None:
+        """Primal (and dual) starting point of the next solve, in the caller's variables
+        (OSQP; ProxSuite keeps its previous result)."""
+        if self.settings.backend == "osqp":
+            kw = {"x": np.asarray(x, float) / self.d}
+            if y is not None:
+                kw["y"] = np.asarray(y, float)
+            self._osqp.warm_start(**kw)
 
     def solve(self, y0: np.ndarray | None = None) -> QpResult:
         """Solve; ``y0`` replaces the dual warm start (e.g. shifted multipliers)."""

@@ -13,9 +13,10 @@ Footstep bookkeeping (sec. 8.3.2): p_0 is always the foot of the current single 
 double stance the foot that just landed), fixed to its measured position by three rows; the
 touchdowns inside the horizon are always p_1 then p_2 = p_F, and since K h is a whole number
 of gait cycles the stance point of the last knot is always p_F. The structure never changes
-across ticks: touchdown rows exist for every knot and foot, with the columns of every
-candidate footstep p_1..p_F; a tick only writes values and bounds (inactive rows: infinite
-bounds, zero coefficients). The gait's walking clock starts at t = 0 (no standing phase).
+across ticks: touchdown rows exist for every knot and foot, each with the column of the one
+footstep that can land there (p_n lands within the n-th K / F knots, since the horizon holds
+F whole steps); a tick only writes values and bounds (inactive rows: infinite bounds, zero
+coefficients). The gait's walking clock starts at t = 0 (no standing phase).
 
 Rows added to the whole-body ones:
   stance    p_0 = measured stance-foot midpoint (toe/heel);
@@ -176,9 +177,11 @@ class CascadedNlp(FootholdRestriction):
         tr, tc = td.pattern
         rows = [tr + TD_ROWS * j for j in range(K)]
         cols = [wb.DQ[j + 1][tc] for j in range(K)]
-        prow = np.repeat(np.arange(TD_ROWS * K), F)                       # (knot, row, candidate)
-        pcol = self.Pd[1:F + 1][np.tile(np.arange(F), TD_ROWS * K),
-                                np.repeat(np.tile(TD_AXIS, K), F)]
+        # knot j's touchdown (if any) is always footstep 1 + j F // K: the horizon holds F
+        # whole steps, so each step's landing falls in its own K / F knots
+        self._td_step = 1 + (np.arange(K) * F) // K
+        prow = np.arange(TD_ROWS * K)
+        pcol = self.Pd[np.repeat(self._td_step, TD_ROWS), np.tile(TD_AXIS, K)]
         self._td_fam_nnz = len(tr) * K
         self.c_td = con.add(TD_ROWS * K, np.r_[np.concatenate(rows), prow],
                             np.r_[np.concatenate(cols), pcol])
@@ -244,13 +247,16 @@ class CascadedNlp(FootholdRestriction):
         # touchdown rows: bounds and the -1 on the landing footstep's column
         self._td_lo = np.full(K * TD_ROWS, -INF)
         self._td_hi = np.full(K * TD_ROWS, INF)
-        self._td_pC = np.zeros(K * TD_ROWS * F)
+        self._td_pC = np.zeros(K * TD_ROWS)
         self._td_n = np.zeros(K * TD_ROWS, int)                            # 0: inactive
         for j, f, n in self.touchdowns:
+            if n != self._td_step[j]:
+                raise ValueError(f"touchdown of footstep {n} at knot {j + 1}: the structure "
+                                 f"expects footstep {self._td_step[j]} there")
             rows = TD_ROWS * j + 4 * f + np.arange(4)
             self._td_lo[rows] = self._td_hi[rows] = 0.0
             self._td_n[rows] = n
-            self._td_pC[rows * F + n - 1] = -1.0
+            self._td_pC[rows] = -1.0
         self.values_ready = True
 
     def _nominal_steps(self, foot: int) -> np.ndarray:

@@ -50,6 +50,7 @@ class FootholdRestriction:
             self._mC_open[g * m:g * m + 3] = np.eye(3)
             self._mlo_open[g * m:g * m + 3], self._mhi_open[g * m:g * m + 3] = -OPEN, OPEN
         self._mC_open = self._mC_open.ravel()
+        self._z_rows = np.arange(self.N - 1) * m + 2      # each footstep's identity z row
         self._mC = self._mC_open.copy()
         self._mlo, self._mhi = self._mlo_open.copy(), self._mhi_open.copy()
         self._elo, self._ehi = self._mlo.copy(), self._mhi.copy()
@@ -88,7 +89,7 @@ class FootholdRestriction:
             fh = self.footholds[i]
             A, c = np.asarray(fh.A, float), np.asarray(fh.c, float)
             r0 = g * m
-            box = _box_of(fh)
+            box = self._box_cache(fh)
             if box is not None:
                 lo, hi = box
                 qlo, qhi = lo - [0, 0, Z_SLAB], hi + [0, 0, Z_SLAB]
@@ -109,6 +110,17 @@ class FootholdRestriction:
 
         self.regions = regions
 
+    def _box_cache(self, fh):
+        """`_box_of` once per foothold object (the cache holds the foothold, so its id
+        stays unique while cached)."""
+        cache = self.__dict__.setdefault("_boxes", {})
+        hit = cache.get(id(fh))
+        if hit is None or hit[0] is not fh:
+            if len(cache) > 4096:
+                cache.clear()
+            hit = cache[id(fh)] = (fh, _box_of(fh))
+        return hit[1]
+
     def group_points(self, z: np.ndarray) -> np.ndarray:
         return z[self.Pz[1:]]
 
@@ -120,6 +132,21 @@ class FootholdRestriction:
         """(C nonzeros, lo, hi) of the exact restriction (the height slab closed)."""
         return self._mC, self._elo, self._ehi
 
-    def open_bounds(self):
-        """(lo, hi) of the released membership rows (the first QP of algorithm 3)."""
-        return self._mlo_open, self._mhi_open
+    def open_bounds(self, current=None):
+        """(lo, hi) of the membership rows in the first QP of algorithm 3: released (wide
+        bounds of the same type), except each footstep's height row, which holds the
+        current height (``current``: the rows' values at the iterate) as an equality.
+
+        Why the height is held: the polish writes it as an equality (the plane of the
+        chosen foothold, see `restrict`); a row switching between inequality and
+        equality makes OSQP refactorise its KKT system (`cfmpfc.sqp.sparse_qp`), and the
+        first QP has nothing to say about a footstep's height anyway (it sees no
+        terrain), so it keeps the height of the iterate, which is the chosen foothold's
+        after every polish. The polish remains free to move the footstep to a foothold
+        of another height."""
+        if current is None:
+            return self._mlo_open, self._mhi_open
+        lo, hi = self._mlo_open.copy(), self._mhi_open.copy()
+        z_rows = self._z_rows
+        lo[z_rows] = hi[z_rows] = np.asarray(current, float)[z_rows]
+        return lo, hi
