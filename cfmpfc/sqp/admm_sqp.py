@@ -76,10 +76,10 @@ class AdmmSqpSettings:
     # rows converge better at the real-time budget (open-loop rollouts over stones and
     # blocks of `tests/control/test_cfmpfc.py`)
     sqp: SqpSettings = field(default_factory=lambda: SqpSettings(
-        max_iter=1, qp=SparseQpSettings.real_time(rho=0.03)))
+        max_iter=1, qp=SparseQpSettings.real_time(rho=0.03, max_iter=25)))
     admm: AdmmSettings = field(default_factory=AdmmSettings)
     polish_eps: float = 1e-3
-    polish_max_iter: int = 30
+    polish_max_iter: int = 25
     membership_tol: float = 1e-3
     skip_polish_tol: float = 1e-3
     polish_from_projection: bool = True   # polish starts from step 1 with the points projected
@@ -291,6 +291,12 @@ class AdmmSqpSolver(SqpSolver):
         A[self._slot_row, self._slot_var % dim] = Cv
         X = zg + x[steps]
         worst, corr = 0.0, 0.0
+        v_all = (A.reshape(G, nrow, dim) @ X[:, :, None])[..., 0].ravel()
+        with np.errstate(invalid="ignore"):
+            bad = np.maximum(v_all - hi_a, lo_a - v_all)
+        bad = np.where(np.any(A != 0, axis=1), bad, 0.0)
+        if not np.any(bad > 1e-12):               # every point already a member
+            return float(max(0.0, np.nanmax(bad, initial=0.0))), 0.0
         for g in range(G):
             r = slice(g * nrow, (g + 1) * nrow)
             Ag, lo, hi = A[r], lo_a[r], hi_a[r]

@@ -163,7 +163,9 @@ def test_rollout_clears_block_edges_and_steps_up_and_down(cassie, settings, heig
             if 0.15 < frac[foot] < 0.85:        # away from lift-off and touchdown
                 worst_inner = min(worst_inner, phi.min())
     assert worst_inner >= 0.0, worst_inner     # the swing foot clears the edges
-    assert worst >= -0.05, worst               # lift-off / touchdown knots: RTI inexactness (see report)
+    # lift-off / touchdown knots, where the foot touches the ground next to the block: a
+    # few mm of contact tolerance (one inexact QP per tick)
+    assert worst >= -0.01, worst
     heights = [p[2] for p in landings(ticks)]
     assert max(heights) == pytest.approx(height, abs=0.03)    # up ...
     assert heights[-1] == pytest.approx(0.0, abs=0.03)        # ... and down again
