@@ -6,8 +6,9 @@ plan's state one control period later and runs one SQP iteration (K = 16, N = 4)
 step is algorithm 3 (solve, project, polish). After ``--warmup`` ticks, every iteration's
 subtasks are recorded: setup QP (evaluation, Jacobians, Gauss-Newton assembly), ADMM
 projection (weighted projection onto the footholds and writing the restriction), solve
-QP (the QP without stones and the polishing QP), line search, and the total.
-Single thread; ``--json PATH`` writes ``{"scenarios": {name: {"setup_ms", "projection_ms",
+QP (the QP without stones and the polishing QP), line search, and the total. Each scene is
+rolled out ``--repeats`` times (identical work) and every tick keeps its fastest repeat, so
+other processes on the machine do not inflate the figures. Single thread; ``--json PATH`` writes ``{"scenarios": {name: {"setup_ms", "projection_ms",
 "solve_ms", "line_search_ms", "total_ms"}}}``, each ``{"mean", "std", "max", "min"}``.
 """
 from __future__ import annotations
@@ -72,28 +73,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=1, help="stepping-stone terrain seed")
     parser.add_argument("--scenes", default=",".join(SCENES), help="comma-separated subset of "
                         + ", ".join(SCENES))
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="identical rollouts per scene; each tick keeps its fastest (3)")
     parser.add_argument("--json", metavar="PATH", help="write the raw numbers as JSON")
 
 
 def main(args: argparse.Namespace) -> int:
+    from cfmpfc.bench.profile_sqp import fastest_per_tick
     from cfmpfc.commands import write_json
     from cfmpfc.models.cassie import load_cassie
     scenes = [s.strip() for s in args.scenes.split(",") if s.strip()]
     bad = [s for s in scenes if s not in SCENES]
-    if bad or args.ticks < 1 or args.warmup < 0:
+    if bad or args.ticks < 1 or args.warmup < 0 or args.repeats < 1:
         print(f"cfmpfc profile cfmpfc: bad --scenes {bad} / --ticks / --warmup")
         return 2
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
     cassie = load_cassie()
-    payload = {"scenarios": {}, "ticks": args.ticks, "warmup": args.warmup,
+    payload = {"scenarios": {}, "ticks": args.ticks, "warmup": args.warmup, "repeats": args.repeats,
                "thesis_ms": THESIS, "statuses": {}}
     print("CF-MPFC SQP iteration, K = 16, N = 4, one real-time iteration per tick [ms]")
     print(f"{'scene':12s} {'subtask':12s} {'mean':>8s} {'std':>8s} {'max':>8s} {'min':>8s}")
     wbf = cff = None
     for name in scenes:
-        rec, statuses, ctl = profile_scene(name, cassie, args.ticks, args.warmup, args.seed, wbf, cff)
-        wbf, cff = ctl.nlp.wb.fn, ctl.nlp.fn            # compiled once, shared by the scenes
+        runs = []
+        for _ in range(max(1, args.repeats)):
+            rec, statuses, ctl = profile_scene(name, cassie, args.ticks, args.warmup, args.seed,
+                                               wbf, cff)
+            wbf, cff = ctl.nlp.wb.fn, ctl.nlp.fn        # compiled once, shared by the scenes
+            runs.append({k: list(v) for k, v in rec.items()})
+        rec = {k: np.asarray(v) for k, v in fastest_per_tick(runs).items()}
         payload["scenarios"][name] = {f"{k}_ms": summary(rec[k]) for k in KEYS}
         payload["statuses"][name] = {s: statuses.count(s) for s in sorted(set(statuses))}
         for k in KEYS:

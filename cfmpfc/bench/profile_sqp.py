@@ -7,7 +7,9 @@ is reported apart. Subtasks: setup QP (NLP derivatives from the compiled functio
 Gauss-Newton/Jacobian assembly and the QP's numeric refresh), solve QP, line search
 (trial evaluations), total. Also: build time (warm or cold code cache), the floors of
 each subtask (compiled evaluation alone, assembly alone, OSQP refactorisation alone, time
-per OSQP iteration) and a solve to tolerance from the reference on flat ground.
+per OSQP iteration) and a solve to tolerance from the reference on flat ground. Every
+scenario is rolled out ``--repeats`` times (identical work) and each tick keeps its fastest
+repeat, so other processes on the machine do not inflate the figures.
 """
 from __future__ import annotations
 
@@ -38,6 +40,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cache-dir", default=None, help="code cache (default: the user cache)")
     p.add_argument("--no-tolerance-solve", action="store_true",
                    help="skip the solve-to-tolerance run (slow with accurate OSQP)")
+    p.add_argument("--repeats", type=int, default=3,
+                   help="identical rollouts per scenario; each tick keeps its fastest (3)")
     p.add_argument("--json", default=None, metavar="PATH", help="write the raw numbers")
 
 
@@ -56,7 +60,29 @@ def _table(name: str, rows: dict) -> str:
     return "\n".join(out)
 
 
-def _scenario(name, cassie, functions, settings, mpc_settings, ticks):
+def fastest_per_tick(runs: list[dict], key: str = "total") -> dict:
+    """Repeated identical rollouts (deterministic: same iterates, same work) -> for every
+    tick the subtask times of the repeat whose ``key`` time was smallest. Interference
+    from other processes only ever adds time, so this is the machine's own figure."""
+    n = min(len(r[key]) for r in runs)
+    best = np.argmin(np.array([r[key][:n] for r in runs]), axis=0)
+    return {k: [runs[b][k][i] for i, b in enumerate(best)] for k in runs[0]}
+
+
+def _scenario(name, cassie, functions, settings, mpc_settings, ticks, repeats=1):
+    runs = [_rollout(name, cassie, functions, settings, mpc_settings, ticks)
+            for _ in range(max(1, repeats))]
+    out, mpc = runs[-1]
+    if len(runs) > 1:
+        rec = fastest_per_tick([r[0]["_rec"] for r in runs])
+        out.update({f"{k}_ms": stats(rec[k]) for k, _ in SUBTASKS})
+        out["first_tick_ms"] = min(r[0]["first_tick_ms"] or np.inf for r in runs)
+    out.pop("_rec")
+    out["repeats"] = len(runs)
+    return out, mpc
+
+
+def _rollout(name, cassie, functions, settings, mpc_settings, ticks):
     from cfmpfc.control.whole_body_mpc import WholeBodyMpc, plan_state
     from cfmpfc.terrain import blocks, flat
     from cfmpfc.transcription.whole_body import WholeBodyNlp
@@ -93,7 +119,7 @@ def _scenario(name, cassie, functions, settings, mpc_settings, ticks):
                 "violation": stats(viol), "statuses": statuses, "speed_mps": speed,
                 "final_x_m": float(x[-1, 1]), "final_pelvis_z_m": float(x[-1, 2]),
                 "first_tick_ms": 1e3 * first.sqp.timings["total"] if first.sqp else None,
-                "qp_size": mpc.solver.qp_size})
+                "qp_size": mpc.solver.qp_size, "_rec": rec})
     return out, mpc
 
 
@@ -167,7 +193,8 @@ def main(args: argparse.Namespace) -> int:
                             "foothold": args.foothold, "qp": dataclasses.asdict(qp)}}
     last = None
     for name in args.scenarios:
-        res, last = _scenario(name, cassie, functions, settings, mpc_settings, args.ticks)
+        res, last = _scenario(name, cassie, functions, settings, mpc_settings, args.ticks,
+                              args.repeats)
         payload["scenarios"][name] = res
         print()
         print(_table(name, res))

@@ -76,10 +76,10 @@ class AdmmSqpSettings:
     # rows converge better at the real-time budget (open-loop rollouts over stones and
     # blocks of `tests/control/test_cfmpfc.py`)
     sqp: SqpSettings = field(default_factory=lambda: SqpSettings(
-        max_iter=1, qp=SparseQpSettings.real_time(rho=0.03, max_iter=25)))
+        max_iter=1, qp=SparseQpSettings.real_time(rho=0.03, max_iter=20, check_termination=20)))
     admm: AdmmSettings = field(default_factory=AdmmSettings)
     polish_eps: float = 1e-3
-    polish_max_iter: int = 25
+    polish_max_iter: int = 20
     membership_tol: float = 1e-3
     skip_polish_tol: float = 1e-3
     polish_from_projection: bool = True   # polish starts from step 1 with the points projected
@@ -281,7 +281,8 @@ class AdmmSqpSolver(SqpSolver):
     def _enforce(self, x, zg, Cv, lo_a, hi_a):
         """Make every group's point exactly a member of its restriction: a group whose
         polished point violates its rows (by the QP's primal tolerance) is replaced by its
-        weighted projection onto them (a 3-variable QP, DAQP). Returns (violation after,
+        weighted projection onto them (a 3-variable QP, DAQP; a clip when the rows are
+        bounds on coordinates, since W is diagonal). Returns (violation after,
         largest correction |dx|); ``x`` is corrected in place."""
         import daqp
         steps = self.inner.membership.steps
@@ -305,11 +306,21 @@ class AdmmSqpSolver(SqpSolver):
             v = Ag @ X[g]
             if np.max(np.r_[0.0, v - hi, lo - v]) <= 1e-12:
                 continue
-            eq = np.isfinite(lo) & np.isfinite(hi) & (np.abs(hi - lo) < 1e-12)
-            sense = np.where(eq, 5, 0).astype(np.int32)
-            blo = np.where(np.isfinite(lo), lo, -1e30)
-            bhi = np.where(np.isfinite(hi), hi, 1e30)
-            xg, _, flag, _ = daqp.solve(np.diag(self._W), -self._W * X[g], Ag, bhi, blo, sense)
+            single = np.count_nonzero(Ag, axis=1) == 1
+            if single.all():   # bounds on coordinates (a box) and diagonal W: a clip
+                axis = np.argmax(Ag != 0, axis=1)
+                a = Ag[np.arange(len(Ag)), axis]
+                lo_c, hi_c = np.full(dim, -np.inf), np.full(dim, np.inf)
+                b_lo, b_hi = np.where(a > 0, lo, hi) / a, np.where(a > 0, hi, lo) / a
+                np.maximum.at(lo_c, axis, b_lo)
+                np.minimum.at(hi_c, axis, b_hi)
+                xg, flag = np.clip(X[g], lo_c, hi_c), (1 if np.all(lo_c <= hi_c) else -1)
+            else:
+                eq = np.isfinite(lo) & np.isfinite(hi) & (np.abs(hi - lo) < 1e-12)
+                sense = np.where(eq, 5, 0).astype(np.int32)
+                blo = np.where(np.isfinite(lo), lo, -1e30)
+                bhi = np.where(np.isfinite(hi), hi, 1e30)
+                xg, _, flag, _ = daqp.solve(np.diag(self._W), -self._W * X[g], Ag, bhi, blo, sense)
             if flag not in (1, 2):
                 worst = max(worst, float(np.max(np.r_[0.0, v - hi, lo - v])))
                 continue
