@@ -44,7 +44,7 @@ def profile_scene(name, cassie, ticks, warmup, seed, wb_functions=None, cf_funct
     q = cassie.nominal_configuration(stance_width=0.2, pelvis_height=0.95)
     q[0] += x0
     v = np.zeros(cassie.nv)
-    rec = {k: [] for k in KEYS}
+    rec = {k: [] for k in KEYS + ("polished", "correction_mm")}
     statuses, t, dt = [], 0.0, 0.05
     for i in range(warmup + ticks):
         tick = ctl.step(t, q, v, terrain.footholds)
@@ -52,6 +52,9 @@ def profile_scene(name, cassie, ticks, warmup, seed, wb_functions=None, cf_funct
         if i >= warmup and tick.sqp is not None:
             for k in KEYS:
                 rec[k].append(1e3 * tick.sqp.timings.get(k, np.nan))
+            admm = tick.admm
+            rec["polished"].append(float(bool(admm is not None and admm.polished)))
+            rec["correction_mm"].append(1e3 * admm.correction if admm is not None else np.nan)
         t += dt
         if ctl.plan is None:
             break
@@ -111,7 +114,13 @@ def main(args: argparse.Namespace) -> int:
                 continue
             print(f"{name:12s} {k:12s} {s['mean']:8.2f} {s['std']:8.2f} {s['max']:8.2f} {s['min']:8.2f}")
         ok = statuses.count("ok")
-        print(f"{name:12s} ticks ok {ok}/{len(statuses)}")
+        pol, corr = rec["polished"], rec["correction_mm"]
+        payload["scenarios"][name]["polished_fraction"] = float(np.mean(pol)) if len(pol) else None
+        payload["scenarios"][name]["correction_mm"] = summary(corr[np.isfinite(corr)])
+        cs = payload["scenarios"][name]["correction_mm"]
+        print(f"{name:12s} ticks ok {ok}/{len(statuses)}; polishing QP on {100 * np.mean(pol):.0f}% "
+              f"of iterations; membership correction after it mean {cs['mean'] or 0:.1f} mm, "
+              f"max {cs['max'] or 0:.1f} mm")
     print("thesis (laptop, OSQP): setup 23, solve 115, line search 2, total 139 mean (217 max)")
     write_json(args.json, payload)
     return 0

@@ -90,8 +90,7 @@ class CfMpfc:
         self.plan: CascadedPlan | None = None
         self.footholds: FootholdSet | None = None
         self._candidate_set: FootholdSet | None = None
-        self._valid_set = None         # (input footholds, validated set, dropped): reused
-                                       # while the same foothold objects come in
+        self._valid_set: FootholdSet | None = None   # reused while the same footholds come in
 
     def reset(self) -> None:
         self.plan = None
@@ -120,15 +119,12 @@ class CfMpfc:
         except TypeError:
             return None, 0, f"footholds: expected a FootholdSet, got {type(footholds).__name__}"
         slots = self.nlp.settings.slots
-        seen = self._valid_set
-        if seen is not None and len(seen[0]) == len(items) and all(
-                a is b for a, b in zip(seen[0], items)):
-            valid, dropped = seen[1], seen[2]     # the same footholds as last tick
-        else:
-            good = [f for f in items if _finite_foothold(f) and np.asarray(f.A).shape[0] <= slots]
-            dropped = len(items) - len(good)
-            valid = FootholdSet(good) if good else None
-            self._valid_set = (items, valid, dropped)
+        good = [f for f in items if _finite_foothold(f) and np.asarray(f.A).shape[0] <= slots]
+        dropped = len(items) - len(good)
+        valid = self._valid_set                  # the same valid footholds as last tick:
+        if valid is None or len(valid) != len(good) or not all(   # keep that set (cached
+                a is b for a, b in zip(valid.footholds, good)):      # geometry)
+            valid = self._valid_set = FootholdSet(good) if good else None
         if valid is None:
             return None, dropped, f"no valid foothold ({dropped} dropped: non-finite or > {slots} halfspaces)"
         near, _ = valid.near(stance_point, self.settings.foothold_radius,

@@ -84,9 +84,20 @@ def test_bad_input_is_reported_and_the_plan_kept(cassie, flat_nlp):
     assert tick.status == "ok" and tick.footholds_used == len(footholds)
     assert ctl.solver.structure.n_con == n_con
     assert tick.footsteps_inside
+    # a foothold that passed last tick is corrupted in place: caught again, not cached
+    extra = ConvexFoothold.rectangle([0.3, 0.0, 0.0], 0.4, 0.4)
+    fs = FootholdSet(list(footholds) + [extra])
+    q3, v3 = plan_state_at(tick.plan, cassie.model, 0.15)
+    tick3 = ctl.step(0.15, q3, v3, fs)
+    assert tick3.status == "ok" and tick3.footholds_dropped == 0
+    A = extra.A.copy()
+    A[0, 0] = np.nan
+    object.__setattr__(extra, "A", A)
+    tick4 = ctl.step(0.15, q3, v3, fs)
+    assert tick4.status == "ok" and tick4.footholds_dropped == 1
     # bad walking time
     tick2 = ctl.step(-1.0, q2, v2, footholds)
-    assert tick2.status == "invalid_state" and tick2.plan is tick.plan
+    assert tick2.status == "invalid_state" and tick2.plan is tick4.plan
 
 
 def test_settings_validate_and_name_the_field():
