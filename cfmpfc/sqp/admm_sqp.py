@@ -14,21 +14,23 @@ every group g (footsteps). It is solved with thesis algorithm 3 over the sparse 
      region: the NLP writes that region's halfspaces and plane into fixed row slots (same
      pattern, only values and bounds change).
 
-Polish accuracy (the thesis needed 1000 OSQP iterations here and calls it its bottleneck):
-three things together. (i) The NLP is told the projections (``restrict(regions,
-projected=...)``) and may write rows it knows to be active as equalities (CF-MPFC: the
-foothold's plane); OSQP penalises equality rows with a 1000x larger rho, which is what
-makes those rows converge in tens rather than a thousand iterations. (ii) The
-polish runs on the same OSQP workspace warm-started from step 1's primal and dual
-solution, at real-time accuracy (``polish_eps`` 1e-3, at most ``polish_max_iter``
-iterations) with OSQP's active-set polishing on. (iii) Membership is then made exact:
-each group whose polished point still violates its rows (by the QP's primal tolerance)
-is replaced by its weighted projection onto them, a
-3-variable QP solved by DAQP in microseconds (`_enforce`). The correction is reported
-(``last.correction``, typically below a few mm on the benchmark scenes) and so is
-the violation after it (``last.violation``, 0 up to round-off); a step whose violation
-still exceeds ``membership_tol`` is reported as a failed QP. The rows the correction
-perturbs (touchdown equalities, by the same amount) are restored by the next iteration.
+Polish cost and accuracy (the thesis needed 1000 OSQP iterations here and calls it its
+bottleneck). (i) No refactorisation: the polish differs from step 1 in bounds only. Box
+footholds are bounds on the identity rows of each footstep; the height row is an equality
+in both QPs (step 1 holds the iterate's height, `open_bounds(current)`, the polish the
+foothold's plane), because a row changing type makes OSQP refactorise its KKT system
+(`cfmpfc.sqp.sparse_qp`) and because equality rows get OSQP's 1000x larger rho, which
+makes the height converge in tens rather than a thousand iterations. (ii) The polish runs
+on the same OSQP workspace, warm-started from step 1's primal and dual solution, at
+real-time accuracy (``polish_eps`` 1e-3, at most ``polish_max_iter`` iterations, OSQP's
+active-set polishing off by default: ``polish_active_set``). (iii) Membership is then
+made exact: each group whose polished point still violates its rows is replaced by its
+weighted projection onto them (a clip for boxes, else a 3-variable QP solved by DAQP;
+`_enforce`). The correction is reported (``last.correction``; `cfmpfc profile cfmpfc`
+prints its mean and maximum per scene) and so is the violation after it
+(``last.violation``, 0 up to round-off); a step whose violation still exceeds
+``membership_tol`` is reported as a failed QP. The rows the correction perturbs
+(touchdown equalities, by the same amount) are restored by the next iterations.
 When step 1's points already lie in their chosen regions up to ``skip_polish_tol`` (1 mm;
 0 makes this exact: a convex QP whose optimum satisfies the added rows keeps that optimum)
 the polishing QP is skipped and only the membership correction applied (m = 0 only).
@@ -69,12 +71,15 @@ class Membership:
 @dataclass(frozen=True)
 class AdmmSqpSettings:
     """ADMM inside SQP. ``admm``: m (iterations), rho, W'W diagonal (thesis: 0, 0.1,
-    (0.3, 1, 0.3)). ``polish_qp``: accuracy of the polishing QP. ``membership_tol``: the
-    largest membership-row violation of a polished step that counts as inside."""
+    (0.3, 1, 0.3)). ``polish_eps`` / ``polish_max_iter``: accuracy and budget of the
+    polishing QP. ``membership_tol``: the largest membership-row violation of a polished
+    step that counts as inside.
 
-    # rho 0.03 rather than the whole-body preset's 0.1: the footstep, touchdown and ALIP
-    # rows converge better at the real-time budget (open-loop rollouts over stones and
-    # blocks of `tests/control/test_cfmpfc.py`)
+    Real-time defaults (one SQP iteration per tick): 20 OSQP iterations for step 1 and 20
+    for the polish, rho 0.03 rather than the whole-body preset's 0.1 (the footstep,
+    touchdown and ALIP rows converge better at this budget; chosen on the open-loop
+    rollouts over stones and blocks of `tests/control/test_cfmpfc.py`)."""
+
     sqp: SqpSettings = field(default_factory=lambda: SqpSettings(
         max_iter=1, qp=SparseQpSettings.real_time(rho=0.03, max_iter=20, check_termination=20)))
     admm: AdmmSettings = field(default_factory=AdmmSettings)
@@ -280,59 +285,51 @@ class AdmmSqpSolver(SqpSolver):
 
     def _enforce(self, x, zg, Cv, lo_a, hi_a):
         """Make every group's point exactly a member of its restriction: a group whose
-        polished point violates its rows (by the QP's primal tolerance) is replaced by its
-        weighted projection onto them (a 3-variable QP, DAQP; a clip when the rows are
-        bounds on coordinates, since W is diagonal). Returns (violation after,
-        largest correction |dx|); ``x`` is corrected in place."""
-        import daqp
+        polished point violates its rows is replaced by its weighted projection onto them
+        (a clip when the rows are bounds on coordinates, since W is diagonal; else a
+        3-variable QP solved by DAQP). Returns (violation after, largest correction |dx|);
+        ``x`` is corrected in place."""
         steps = self.inner.membership.steps
         G, dim = steps.shape
         nrow = len(self._rows) // G
         A = np.zeros((len(self._rows), dim))
         A[self._slot_row, self._slot_var % dim] = Cv
         X = zg + x[steps]
-        worst, corr = 0.0, 0.0
-        v_all = (A.reshape(G, nrow, dim) @ X[:, :, None])[..., 0].ravel()
+        used = np.any(A != 0, axis=1) & (np.isfinite(lo_a) | np.isfinite(hi_a))
+        v = np.einsum("grd,gd->gr", A.reshape(G, nrow, dim), X).ravel()
         with np.errstate(invalid="ignore"):
-            bad = np.maximum(v_all - hi_a, lo_a - v_all)
-        bad = np.where(np.any(A != 0, axis=1), bad, 0.0)
-        if not np.any(bad > 1e-12):               # every point already a member
-            return float(max(0.0, np.nanmax(bad, initial=0.0))), 0.0
-        for g in range(G):
+            viol = np.where(used, np.maximum(v - hi_a, lo_a - v), 0.0).reshape(G, nrow)
+        worst, corr = 0.0, 0.0
+        for g in np.flatnonzero(viol.max(axis=1) > 1e-12):
             r = slice(g * nrow, (g + 1) * nrow)
-            Ag, lo, hi = A[r], lo_a[r], hi_a[r]
-            used = np.any(Ag != 0, axis=1) & (np.isfinite(lo) | np.isfinite(hi))
-            Ag, lo, hi = Ag[used], lo[used], hi[used]
-            v = Ag @ X[g]
-            if np.max(np.r_[0.0, v - hi, lo - v]) <= 1e-12:
-                continue
-            single = np.count_nonzero(Ag, axis=1) == 1
-            if single.all():   # bounds on coordinates (a box) and diagonal W: a clip
-                axis = np.argmax(Ag != 0, axis=1)
-                a = Ag[np.arange(len(Ag)), axis]
-                lo_c, hi_c = np.full(dim, -np.inf), np.full(dim, np.inf)
-                b_lo, b_hi = np.where(a > 0, lo, hi) / a, np.where(a > 0, hi, lo) / a
-                np.maximum.at(lo_c, axis, b_lo)
-                np.minimum.at(hi_c, axis, b_hi)
-                xg, flag = np.clip(X[g], lo_c, hi_c), (1 if np.all(lo_c <= hi_c) else -1)
+            keep = used[r]
+            Ag, lo, hi = A[r][keep], lo_a[r][keep], hi_a[r][keep]
+            box = box_bounds(Ag, lo, hi, dim)
+            if box is not None:                    # bounds on coordinates (a box)
+                lo_c, hi_c = box
+                ok = bool(np.all(lo_c <= hi_c))
+                xg = np.clip(X[g], lo_c, hi_c)
             else:
+                import daqp
                 eq = np.isfinite(lo) & np.isfinite(hi) & (np.abs(hi - lo) < 1e-12)
                 sense = np.where(eq, 5, 0).astype(np.int32)
-                blo = np.where(np.isfinite(lo), lo, -1e30)
-                bhi = np.where(np.isfinite(hi), hi, 1e30)
-                xg, _, flag, _ = daqp.solve(np.diag(self._W), -self._W * X[g], Ag, bhi, blo, sense)
-            if flag not in (1, 2):
-                worst = max(worst, float(np.max(np.r_[0.0, v - hi, lo - v])))
+                xg, _, flag, _ = daqp.solve(np.diag(self._W), -self._W * X[g], Ag,
+                                            np.where(np.isfinite(hi), hi, 1e30),
+                                            np.where(np.isfinite(lo), lo, -1e30), sense)
+                ok = flag in (1, 2)
+            if not ok:
+                worst = max(worst, float(viol[g].max()))
                 continue
-            corr = max(corr, float(np.max(np.abs(xg - X[g]))))
+            corr = max(corr, float(np.abs(xg - X[g]).max()))
             x[steps[g]] = xg - zg[g]
-            v = Ag @ xg
-            worst = max(worst, float(np.max(np.r_[0.0, v - hi, lo - v])))
+            vg = Ag @ xg
+            worst = max(worst, float((vg - hi).max()), float((lo - vg).max()))
         return worst, corr
 
     def _polish(self) -> QpResult:
-        """The polishing solve: tight tolerance and OSQP's active-set polish, warm from
-        the first QP's solution, settings restored afterwards."""
+        """The polishing solve: ``polish_eps``, ``polish_max_iter`` and (optionally)
+        OSQP's active-set polish, warm from the first QP's solution, settings restored
+        afterwards."""
         st, qp = self.admm_settings, self.qp
         osqp_ws = getattr(qp, "_osqp", None)
         if osqp_ws is None:
@@ -361,6 +358,22 @@ class AdmmSqpSolver(SqpSolver):
         if self.last.message and not res.message:
             res.message = self.last.message
         return res
+
+
+def box_bounds(A, lo, hi, dim):
+    """(lower, upper) per coordinate if every row of ``lo <= A x <= hi`` bounds a single
+    coordinate, else None (plain Python: a handful of rows)."""
+    lo_c, hi_c = [-np.inf] * dim, [np.inf] * dim
+    for row, l, h in zip(A.tolist(), lo.tolist(), hi.tolist()):
+        nz = [k for k in range(dim) if row[k] != 0.0]
+        if len(nz) != 1:
+            return None
+        k = nz[0]
+        a = row[k]
+        b_lo, b_hi = (l / a, h / a) if a > 0 else (h / a, l / a)
+        lo_c[k] = max(lo_c[k], b_lo)
+        hi_c[k] = min(hi_c[k], b_hi)
+    return np.array(lo_c), np.array(hi_c)
 
 
 def solve_project_polish(solver: AdmmSqpSolver, Px, q, Ax, l, u):

@@ -159,3 +159,22 @@ def test_engine_stays_robot_agnostic():
     src = open(mod.__file__).read()
     for banned in ("cfmpfc.models", "cfmpfc.terrain", "cfmpfc.control", "pinocchio"):
         assert banned not in src.split('"""', 2)[2]
+
+
+def test_box_membership_correction_is_the_weighted_projection():
+    """The clip `_enforce` uses for boxes equals the weighted projection DAQP computes."""
+    import daqp
+    from cfmpfc.sqp.admm_sqp import box_bounds
+    rng = np.random.default_rng(5)
+    Wd = np.array([0.3, 1.0, 0.3])
+    for _ in range(20):
+        lo, hi = -rng.uniform(0.1, 1, 3), rng.uniform(0.1, 1, 3)
+        scale = rng.choice([-2.0, 1.0, 3.0], 3)          # rows a_k x_k in [lo, hi] scaled
+        A = np.diag(scale)
+        blo, bhi = np.where(scale > 0, lo * scale, hi * scale), np.where(scale > 0, hi * scale, lo * scale)
+        x = rng.uniform(-2, 2, 3)
+        lo_c, hi_c = box_bounds(A, blo, bhi, 3)
+        ref, _, flag, _ = daqp.solve(np.diag(Wd), -Wd * x, A, bhi, blo, np.zeros(3, np.int32))
+        assert flag in (1, 2)
+        assert np.allclose(np.clip(x, lo_c, hi_c), ref, atol=1e-9)
+    assert box_bounds(np.array([[1.0, 1.0, 0.0]]), np.array([0.0]), np.array([1.0]), 3) is None
