@@ -242,7 +242,9 @@ class AdmmSqpSolver(SqpSolver):
                                  minlength=len(rows))
             Xv = zg.ravel()[self._slot_var] + d[np.ravel(steps)][self._slot_var]
             v0 = np.bincount(self._slot_row, Cv * Xv, minlength=len(rows))
-            info.unconstrained_violation = float(np.max(np.r_[0.0, v0 - hi_a, lo_a - v0]))
+            norm = self._row_norms(Cv)
+            info.unconstrained_violation = float(np.max(np.r_[0.0, (v0 - hi_a) / norm,
+                                                               (lo_a - v0) / norm]))
             if info.unconstrained_violation <= st.skip_polish_tol and a.iterations == 0:
                 # already a member (up to the tolerance): the polish QP's optimum is this step
                 info.polished = False
@@ -283,6 +285,12 @@ class AdmmSqpSolver(SqpSolver):
         finally:
             self._t_proj += t_proj
 
+    def _row_norms(self, Cv):
+        """Euclidean norm of every membership row (1 for empty rows): violations are
+        reported as distances, whatever scale the NLP writes its rows in."""
+        n = np.sqrt(np.bincount(self._slot_row, Cv * Cv, minlength=len(self._rows)))
+        return np.where(n > 0, n, 1.0)
+
     def _enforce(self, x, zg, Cv, lo_a, hi_a):
         """Make every group's point exactly a member of its restriction: a group whose
         polished point violates its rows is replaced by its weighted projection onto them
@@ -297,8 +305,9 @@ class AdmmSqpSolver(SqpSolver):
         X = zg + x[steps]
         used = np.any(A != 0, axis=1) & (np.isfinite(lo_a) | np.isfinite(hi_a))
         v = np.einsum("grd,gd->gr", A.reshape(G, nrow, dim), X).ravel()
+        norm = self._row_norms(Cv)
         with np.errstate(invalid="ignore"):
-            viol = np.where(used, np.maximum(v - hi_a, lo_a - v), 0.0).reshape(G, nrow)
+            viol = np.where(used, np.maximum(v - hi_a, lo_a - v) / norm, 0.0).reshape(G, nrow)
         worst, corr = 0.0, 0.0
         for g in np.flatnonzero(viol.max(axis=1) > 1e-12):
             r = slice(g * nrow, (g + 1) * nrow)
@@ -323,7 +332,8 @@ class AdmmSqpSolver(SqpSolver):
             corr = max(corr, float(np.abs(xg - X[g]).max()))
             x[steps[g]] = xg - zg[g]
             vg = Ag @ xg
-            worst = max(worst, float((vg - hi).max()), float((lo - vg).max()))
+            ng = norm[r][keep]
+            worst = max(worst, float(((vg - hi) / ng).max()), float(((lo - vg) / ng).max()))
         return worst, corr
 
     def _polish(self) -> QpResult:

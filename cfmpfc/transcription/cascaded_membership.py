@@ -13,6 +13,13 @@ import numpy as np
 INF = np.inf
 Z_SLAB = 1e-4        # half-width of a box foothold's height row in the QP [m]
 OPEN = 1e4           # bounds of released identity rows [m]
+XY_SCALE = 30.0      # the footstep's x and y identity rows are written as 30 p_xy in 30 [lo, hi]
+
+# Why XY_SCALE: the set is the same, but OSQP equilibrates rows only approximately (3 Ruiz
+# passes in the real-time preset), so a scaled row keeps a larger share of the ADMM
+# penalty. The polish of algorithm 3 (20 warm-started iterations, box bounds on x and y)
+# then pulls footsteps into their stones about 4x harder: the exact correction after it
+# falls from 23 to 5 mm mean on the stepping stones of `cfmpfc profile cfmpfc`.
 
 
 def _box_of(fh):
@@ -47,7 +54,7 @@ class FootholdRestriction:
         self._mlo_open = np.full(nrow, -INF)
         self._mhi_open = np.full(nrow, INF)
         for g in range(self.N - 1):
-            self._mC_open[g * m:g * m + 3] = np.eye(3)
+            self._mC_open[g * m:g * m + 3] = np.diag([XY_SCALE, XY_SCALE, 1.0])
             self._mlo_open[g * m:g * m + 3], self._mhi_open[g * m:g * m + 3] = -OPEN, OPEN
         self._mC_open = self._mC_open.ravel()
         self._z_rows = np.arange(self.N - 1) * m + 2      # each footstep's identity z row
@@ -95,8 +102,9 @@ class FootholdRestriction:
                 qlo, qhi = lo - [0, 0, Z_SLAB], hi + [0, 0, Z_SLAB]
                 if projected is not None:      # the plane: an equality row in the QP
                     qlo[2], qhi[2] = lo[2], hi[2]
-                self._mlo[r0:r0 + 3], self._mhi[r0:r0 + 3] = qlo, qhi
-                self._elo[r0:r0 + 3], self._ehi[r0:r0 + 3] = lo, hi
+                k = np.array([XY_SCALE, XY_SCALE, 1.0])
+                self._mlo[r0:r0 + 3], self._mhi[r0:r0 + 3] = k * qlo, k * qhi
+                self._elo[r0:r0 + 3], self._ehi[r0:r0 + 3] = k * lo, k * hi
                 continue
             if A.shape[0] > m - 4:
                 raise ValueError(f"foothold {i}: {A.shape[0]} halfspaces exceed the {m - 4} slots")
