@@ -361,7 +361,7 @@ class FootholdSet:
         Q = np.atleast_2d(np.asarray(points, float))
         if Q.shape[1] != 3 or not np.all(np.isfinite(Q)):
             raise ValueError(f"points: expected finite (P, 3) points, got shape {Q.shape}")
-        c = self._projection_cache(_weight_metric(W))
+        c = self._projection_cache(W)
         # e0 = (-q_x, -q_y, z0 - q_z) per (point, foothold); h = WE e0 is linear in q
         h = c["h0"][None] - np.einsum("kij,pj->pki", c["WE"], Q)             # (P, k, 2)
         s_free = -np.einsum("kij,pkj->pki", c["Minv"], h)                      # (P, k, 2)
@@ -381,17 +381,17 @@ class FootholdSet:
         P = np.arange(len(Q))
         s_sel = s_free[P, idx]
         out = ~inside[P, idx]
-        if out.any():
-            for p in np.nonzero(out)[0]:
-                lo, hi = c["edge_bounds"][idx[p]]
-                s_sel[p] = pts[p, lo + int(np.argmin(edge_val[p, lo:hi]))]
+        if out.any():       # the best point on the chosen foothold's edges
+            own = np.where(c["edge_owner"][None, :] == idx[out, None], edge_val[out], np.inf)
+            s_sel[out] = pts[np.flatnonzero(out), np.argmin(own, axis=1)]
         z = c["z0"][idx] + np.einsum("pi,pi->p", c["g"][idx], s_sel)
         return np.column_stack([s_sel, z]), idx
 
-    def _projection_cache(self, WtW: np.ndarray) -> dict:
-        key = WtW.tobytes()
+    def _projection_cache(self, W) -> dict:
+        key = b"" if W is None else np.asarray(W, float).tobytes() + bytes([np.ndim(W)])
         if self._proj is not None and self._proj[0] == key:
             return self._proj[1]
+        WtW = _weight_metric(W)
         a, d, edge_starts, rows, rhs, row_starts = self._stacked()
         n = np.array([f.normal for f in self.footholds])
         b = np.array([f.offset for f in self.footholds])
@@ -409,8 +409,7 @@ class FootholdSet:
              "h0": WE[:, :, 2] * z0[:, None], "rows": rows, "rhs": rhs, "row_starts": row_starts,
              "row_owner": np.repeat(np.arange(k), np.diff(np.append(row_starts, len(rhs)))),
              "a": a, "d": d, "Me": Me, "edge_owner": edge_owner, "edge_starts": edge_starts,
-             "aMd": np.einsum("ei,ei->e", a, Md), "inv_dMd": 1.0 / np.maximum(np.einsum("ei,ei->e", d, Md), 1e-300),
-             "edge_bounds": list(zip(edge_starts, np.append(edge_starts[1:], len(a))))}
+             "aMd": np.einsum("ei,ei->e", a, Md), "inv_dMd": 1.0 / np.maximum(np.einsum("ei,ei->e", d, Md), 1e-300)}
         self._proj = (key, c)
         return c
 
