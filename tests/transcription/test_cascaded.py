@@ -110,6 +110,8 @@ def test_footstep_bookkeeping_is_fixed_across_ticks(nlp, cassie):
         g, q, _ = prepared(nlp, cassie, float(t))
         assert nlp.structure is structure
         assert [n for _, _, n in nlp.touchdowns] == list(range(1, nlp.F + 1))
+        # p_n lands within the n-th K / F knots: the one footstep column its rows carry
+        assert all(n == 1 + j * nlp.F // nlp.K for j, _, n in nlp.touchdowns)
         feet = [f for _, f, _ in nlp.touchdowns]
         assert feet[0] != nlp.stance_foot and feet[-1] == nlp.stance_foot   # p_F: p_0's foot
         ph = gait.phase(float(t))
