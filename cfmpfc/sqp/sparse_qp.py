@@ -2,9 +2,9 @@
 
 Why not `qp.py`'s adapters: those take whole matrices and rebuild CSC (and OSQP's
 triangle) on every update, which costs more than the numbers themselves at SQP sizes
-(~1k variables, ~15k nonzeros). Here the caller owns the CSC arrays, writes new values
-into their ``data`` and hands over only the value arrays; the solver's symbolic
-factorisation is reused. Results and statuses are `qp.py`'s `QpResult` / `QpStatus`, so
+(~1k variables, ~15k nonzeros). Here the pattern is fixed at setup and the caller hands
+over only value arrays in its CSC order; the solver's symbolic factorisation is reused.
+Variables are scaled by the Hessian's diagonal before OSQP sees them (`FixedPatternQp`). Results and statuses are `qp.py`'s `QpResult` / `QpStatus`, so
 both layers speak the same language.
 
 Released rows keep their type (OSQP): OSQP gives equality rows a 1000x larger rho, so a row
