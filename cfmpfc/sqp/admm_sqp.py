@@ -87,7 +87,6 @@ class AdmmSqpSettings:
     polish_max_iter: int = 20
     membership_tol: float = 1e-3
     skip_polish_tol: float = 1e-3
-    polish_from_projection: bool = True   # polish starts from step 1 with the points projected
     polish_active_set: bool = False       # OSQP's active-set polish inside the polishing QP
 
     def __post_init__(self):
@@ -257,10 +256,6 @@ class AdmmSqpSolver(SqpSolver):
                     Ax2 = Ax.copy()
                     Ax2[self._slot_csc] = Cv
                     self.qp.update(Ax=Ax2, l=l2, u=u2)
-                if st.polish_from_projection and hasattr(self.qp, "warm_start"):
-                    x0 = d.copy()            # the first QP's step with the footsteps moved
-                    x0[steps] = info.projected - zg
-                    self.qp.warm_start(x0, res.y)
                 res = self._polish()
                 iters.append(res.iterations)
             info.qp_iterations = tuple(iters)

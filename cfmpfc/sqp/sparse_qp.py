@@ -269,15 +269,6 @@ class FixedPatternQp:
             self._qp.update(**kw, update_preconditioner=True)
         self._setup_s = time.perf_counter() - t0
 
-    def warm_start(self, x: np.ndarray, y: np.ndarray | None = None) -> None:
-        """Primal (and dual) starting point of the next solve, in the caller's variables
-        (OSQP; ProxSuite keeps its previous result)."""
-        if self.settings.backend == "osqp":
-            kw = {"x": np.asarray(x, float) / self.d}
-            if y is not None:
-                kw["y"] = np.asarray(y, float)
-            self._osqp.warm_start(**kw)
-
     def solve(self, y0: np.ndarray | None = None) -> QpResult:
         """Solve; ``y0`` replaces the dual warm start (e.g. shifted multipliers)."""
         t0 = time.perf_counter()

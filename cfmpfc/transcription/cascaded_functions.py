@@ -16,15 +16,14 @@ touchdowns) are the NLP's business.
 """
 from __future__ import annotations
 
-import concurrent.futures
 import time
 
 import casadi as ca
 import numpy as np
 
 from cfmpfc.models.symbolic import SymbolicModel
-from cfmpfc.sqp.codegen import CodegenSettings, FastCall, build, map_knots
-from cfmpfc.transcription.whole_body import _Family, _make_family
+from cfmpfc.sqp.codegen import CodegenSettings
+from cfmpfc.transcription.whole_body import _Family, _make_family, compile_families
 
 TD_ROWS = 8   # per knot: (toe z, heel z, mid x, mid y) for the left, then the right foot
 TD_AXIS = np.array([2, 2, 0, 1] * 2)   # footstep coordinate each touchdown row matches
@@ -67,14 +66,7 @@ class CascadedFunctions:
         self.symbolic_s = time.perf_counter() - t0
         t0 = time.perf_counter()
 
-        def one(fam: _Family):
-            fv, fj = map_knots(fam.value, fam.knots), map_knots(fam.jac, fam.knots)
-            b = build([fv, fj], codegen, name=f"{fam.name}_{fam.knots}")
-            fam.call_value, fam.call_jac = FastCall(b[fv.name()]), FastCall(b[fj.name()])
-            return b.record
-
-        with concurrent.futures.ThreadPoolExecutor(max_workers=2) as ex:
-            self.records = list(ex.map(one, self.families.values()))
+        self.records = compile_families(self.families.values(), codegen)
         self.build_s = time.perf_counter() - t0
 
 

@@ -61,6 +61,7 @@ class FootholdRestriction:
         self._mC = self._mC_open.copy()
         self._mlo, self._mhi = self._mlo_open.copy(), self._mhi_open.copy()
         self._elo, self._ehi = self._mlo.copy(), self._mhi.copy()
+        self._boxes = {}                # id(foothold) -> (foothold, box or None)
 
     # -- membership (the convex restriction written into the slot rows) ------------------
     def restrict(self, regions, projected=None) -> None:
@@ -121,7 +122,7 @@ class FootholdRestriction:
     def _box_cache(self, fh):
         """`_box_of` once per foothold object (the cache holds the foothold, so its id
         stays unique while cached)."""
-        cache = self.__dict__.setdefault("_boxes", {})
+        cache = self._boxes
         hit = cache.get(id(fh))
         if hit is None or hit[0] is not fh:
             if len(cache) > 4096:

@@ -201,6 +201,19 @@ def _make_family(name, knots, args, expr_fn, sym: SymbolicModel):
     return fam
 
 
+def compile_families(families, cg: CodegenSettings) -> list:
+    """Compile each family's knot-mapped value and Jacobian functions (two at a time, in
+    the given order) and attach their fast callers; returns the build records."""
+    def one(fam: _Family):
+        fv, fj = map_knots(fam.value, fam.knots), map_knots(fam.jac, fam.knots)
+        b = build([fv, fj], cg, name=f"{fam.name}_{fam.knots}")
+        fam.call_value, fam.call_jac = FastCall(b[fv.name()]), FastCall(b[fj.name()])
+        return b.record
+
+    with concurrent.futures.ThreadPoolExecutor(max_workers=2) as ex:
+        return list(ex.map(one, families))
+
+
 class WholeBodyFunctions:
     """The compiled function families of the transcription (built once, cached on disk)."""
 
@@ -339,15 +352,8 @@ class WholeBodyFunctions:
                                         ("lh", X, 2), ("h", "p", 1)], dyn_pass, sym)
 
     def _compile(self, cg: CodegenSettings):
-        def one(fam: _Family):
-            fv, fj = map_knots(fam.value, fam.knots), map_knots(fam.jac, fam.knots)
-            b = build([fv, fj], cg, name=f"{fam.name}_{fam.knots}")
-            fam.call_value, fam.call_jac = FastCall(b[fv.name()]), FastCall(b[fj.name()])
-            return b.record
-
-        with concurrent.futures.ThreadPoolExecutor(max_workers=2) as ex:
-            return list(ex.map(one, sorted(self.families.values(), key=lambda f: -f.rows * f.knots
-                                           if "dyn" in f.name else 0)))
+        return compile_families(sorted(self.families.values(), key=lambda f: -f.rows * f.knots
+                                       if "dyn" in f.name else 0), cg)
 
 
 
