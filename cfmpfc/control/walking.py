@@ -93,7 +93,12 @@ class WalkingSettings:
     full support there would add 18 cm to every gap to step over (stones: 1/5 seeds with
     3 cm, 4/5 with 7 cm). Below a riser (stepping down) the foot keeps
     ``shank_clearance`` more from it: Cassie's tarsus slopes back up from the ankle, and a
-    swing foot landing close under the edge brings it into the edge. ``max_swing_rise``:
+    swing foot landing close under the edge brings it into the edge. Where a tread has
+    room for it (``heading_footholds``' ``roomy``) the toe keeps ``roomy_toe_clearance``
+    more from a riser ahead (a swing that starts just before a riser meets the nosing
+    before it has risen: 40 cm stairs, 0/4 speeds up without it), the tarsus
+    ``roomy_shank_clearance`` more from one behind, and a tread just climbed holds the
+    heel too (not balanced on the nosing). ``max_swing_rise``:
     footholds more than this above or below the next swing foot are left out of MPFC's
     set (no stepping over a stair tread).
 
@@ -131,6 +136,8 @@ class WalkingSettings:
     sole_overhang: float = 0.07            # ... and how far the sole may pass an open edge
     shank_clearance: float = 0.06          # ... and more from a riser behind (stepping down)
     landing_margin: float = 0.02           # ... and the sole's mid-point before a step down
+    roomy_toe_clearance: float = 0.04      # ... where a tread has room: more before a riser
+    roomy_shank_clearance: float = 0.04    # ... and more below one (see heading_footholds)
     max_speed: float = 50.0                # |v| beyond this (rad/s or m/s) is an exploding state
     bad_state_stop_s: float = 0.02
     qp_fail_stop_s: float = 0.05
@@ -149,7 +156,8 @@ class WalkingSettings:
                 raise ValueError(f"{name}: expected a positive number, got {v!r}")
         for name in ("stand_s", "start_shift_s", "fallback_damping", "foothold_margin",
                  "ds_weight_share",
-                 "sole_clearance", "sole_overhang", "shank_clearance", "landing_margin"):
+                 "sole_clearance", "sole_overhang", "shank_clearance", "landing_margin",
+                 "roomy_toe_clearance", "roomy_shank_clearance"):
             v = getattr(self, name)
             if math.isnan(v) or v < 0:
                 raise ValueError(f"{name}: expected a number >= 0, got {v!r}")
@@ -163,14 +171,19 @@ class WalkingSettings:
 
 
 def heading_footholds(footholds: FootholdSet, R: np.ndarray, riser=(0.0, 0.0), open_=(0.0, 0.0),
-                      window: float = 0.2, step: float = 0.03, drop=None) -> FootholdSet:
+                      window: float = 0.2, step: float = 0.03, drop=None, roomy=None,
+                      contiguous: float = 0.1, min_depth: float = 0.05) -> FootholdSet:
     """Footholds in the heading frame turned by ``R`` about z (``p' = R' p``), each shrunk
     by the sole's segment on the frame's x axis (footholds that vanish are dropped).
 
     ``riser = (front, back)`` is the shrink on a side facing a higher foothold within
     ``window`` (a riser the toe or heel would hit), ``drop`` (default ``open_``) on a side
     facing a lower one (a step down), ``open_`` on any other side (an edge the sole may
-    overhang). ``c_i - max(a_x front, -a_x back)`` is exact for a segment.
+    overhang): the least the sole needs. ``roomy = (riser, drop, nosing)`` are the
+    shrinks it prefers, used on a face that keeps ``min_depth`` along x under them (a
+    deep stair tread; a shallow one keeps the least); ``nosing`` is for a side whose lower
+    neighbour begins within ``contiguous`` (a stair's nosing, not the gap around a
+    stepping stone). ``c_i - max(a_x front, -a_x back)`` is exact for a segment.
     """
     drop = open_ if drop is None else drop
     turned = []
@@ -181,28 +194,65 @@ def heading_footholds(footholds: FootholdSet, R: np.ndarray, riser=(0.0, 0.0), o
         except ValueError:
             continue
     boxes = [g.bounding_box() for g in turned]
+    polygons = [g.vertices[:, :2] for g in turned]
     out = []
-    for f, (lo, hi) in zip(turned, boxes):
+    for f, (lo, hi), poly in zip(turned, boxes, polygons):
         z = float(f.height_at(0.5 * (lo[:2] + hi[:2])))
-        ahead = behind = down_ahead = down_behind = False
-        for g, (glo, ghi) in zip(turned, boxes):
+        up, down, nose = [False, False], [False, False], [False, False]    # (front, back)
+        for g, (glo, ghi), gpoly in zip(turned, boxes, polygons):
             if g is f or ghi[1] < lo[1] or glo[1] > hi[1]:
                 continue
+            gaps = _x_gaps(poly, gpoly, max(lo[1], glo[1]), min(hi[1], ghi[1]))
+            if gaps is None:
+                continue
             dz = float(g.height_at(0.5 * (glo[:2] + ghi[:2]))) - z
-            near_ahead = hi[0] - 0.01 <= glo[0] <= hi[0] + window
-            near_behind = lo[0] - window <= ghi[0] <= lo[0] + 0.01
-            ahead |= dz >= step and near_ahead
-            behind |= dz >= step and near_behind
-            down_ahead |= dz <= -step and near_ahead
-            down_behind |= dz <= -step and near_behind
-        front = riser[0] if ahead else (drop[0] if down_ahead else open_[0])
-        back = riser[1] if behind else (drop[1] if down_behind else open_[1])
+            for side, gap in enumerate(gaps):
+                if -0.01 <= gap <= window:
+                    up[side] |= dz >= step
+                    down[side] |= dz <= -step
+                    nose[side] |= dz <= -step and gap <= contiguous
+
+        def shrink(riser_, drop_, nosing_):
+            return [riser_[i] if up[i] else nosing_[i] if nose[i] else drop_[i] if down[i]
+                    else open_[i] for i in (0, 1)]
+
+        front, back = shrink(riser, drop, drop)
+        if roomy is not None:
+            pref = shrink(*roomy)
+            if (hi[0] - lo[0]) - sum(pref) >= min_depth:
+                front, back = pref
         c = np.asarray(f.c, float) - np.maximum(f.A[:, 0] * front, -f.A[:, 0] * back)
         try:
             out.append(ConvexFoothold.from_hform(f.normal, f.offset, f.A, c))
         except ValueError:
             continue
     return FootholdSet(out)
+
+
+def _x_extent(poly: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """(x_min, x_max) of a convex polygon (vertices in order) on the lines y = ``y``."""
+    a, b = poly, np.roll(poly, -1, axis=0)
+    dy = b[:, 1] - a[:, 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (y[:, None] - a[None, :, 1]) / dy[None, :]
+    hit = (s >= 0) & (s <= 1) & (dy[None, :] != 0)
+    x = np.where(hit, a[None, :, 0] + s * (b - a)[None, :, 0], np.nan)
+    return np.stack([np.nanmin(x, 1), np.nanmax(x, 1)], 1)
+
+
+def _x_gaps(f: np.ndarray, g: np.ndarray, y0: float, y1: float, samples: int = 7):
+    """Smallest gap along x from polygon ``f`` to ``g`` ahead and behind, over the lines
+    of y in [y0, y1] that cross both (at the same y: exact for a turned heading frame,
+    where bounding boxes of long treads overlap); None where none crosses both."""
+    if y1 - y0 < 1e-9:
+        return None
+    y = np.linspace(y0, y1, samples + 2)[1:-1]
+    with np.errstate(all="ignore"):
+        ef, eg = _x_extent(f, y), _x_extent(g, y)
+    ok = np.all(np.isfinite(ef), 1) & np.all(np.isfinite(eg), 1)
+    if not ok.any():
+        return None
+    return float(np.min(eg[ok, 0] - ef[ok, 1])), float(np.min(ef[ok, 0] - eg[ok, 1]))
 
 
 def _orbit_start(ms: MpfcSettings) -> tuple[float, float]:
@@ -281,6 +331,13 @@ class WalkingController:
         self._sole_open = tuple(np.maximum(ends - s.sole_overhang - s.foothold_margin, centre))
         self._sole_drop = tuple(np.maximum(ends - s.sole_overhang - s.foothold_margin,
                                            centre + [s.landing_margin, 0.0]))
+        # where the tread has room: the toe further from a riser ahead (the swing rises
+        # over the nosing before it moves on), the tarsus further below one behind, and
+        # the heel on a tread just climbed (not balanced on the nosing)
+        roomy_riser = tuple(np.array(self._sole_riser) + [s.roomy_toe_clearance,
+                                                          s.roomy_shank_clearance])
+        heel_on = max(ends[1] + k.sole_radius - s.foothold_margin, 0.0)
+        self._sole_roomy = (roomy_riser, self._sole_drop, (self._sole_drop[0], heel_on))
         self.stats = {"statuses": {}, "touchdowns": 0, "early_touchdowns": 0,
                       "qp_failures": 0, "mpfc_statuses": {}, "alip_filter": {}}
         self.touchdowns: list = []
@@ -475,7 +532,7 @@ class WalkingController:
             return
         self._footholds_src = footholds
         turned = heading_footholds(footholds, self.R_frame, self._sole_riser, self._sole_open,
-                                   drop=self._sole_drop)
+                                   drop=self._sole_drop, roomy=self._sole_roomy)
         rise = self.settings.max_swing_rise
         if np.isfinite(rise) and len(turned):
             # the next swing foot cannot climb or drop more than this in one swing (a

@@ -112,6 +112,49 @@ def test_heading_footholds_shrink_toward_risers_only():
     assert len(yawed) == 1 and yawed[0].area == pytest.approx(flat[0].area)
 
 
+
+def _x_range_at(f, y: float = 0.0):
+    """x extent of a foothold on the line y (by brute force on a fine grid)."""
+    xs = np.linspace(-2.0, 6.0, 8001)                  # 1 mm
+    inside = np.array([f.contains_xy([x, y]) for x in xs])
+    return xs[inside].min(), xs[inside].max()
+
+
+def test_heading_footholds_find_risers_in_a_turned_frame():
+    """The heading frame turns with the robot: 8 deg off the stairs, the long treads'
+    bounding boxes overlap along x, yet each tread still sees its riser ahead (the shrink
+    along the heading is the one the straight frame gives, up to the turn's geometry)."""
+    stairs = builders.stairs(depth=0.40, rise=0.15, steps=3)
+    yaw = np.radians(8.0)
+    R = builders_yaw(yaw)
+    straight = heading_footholds(stairs.footholds, np.eye(3), riser=(0.1, 0.06),
+                                 open_=(0.04, 0.0))
+    turned = heading_footholds(stairs.footholds, R, riser=(0.1, 0.06), open_=(0.04, 0.0))
+    for k in (1, 2):
+        lo, hi = _x_range_at(straight[k])
+        slo, shi = _x_range_at(stairs.footholds[k])
+        assert hi == pytest.approx(shi - 0.1, abs=2e-3) and lo == pytest.approx(slo, abs=2e-3)
+        # in the turned frame, along its x axis through the tread's middle
+        tlo, thi = _x_range_at(turned[k], y=float(np.mean(turned[k].vertices[:, 1])))
+        depth = (shi - slo) / np.cos(yaw)
+        assert thi - tlo == pytest.approx(depth - 0.1, abs=3e-3)
+
+
+def test_heading_footholds_roomy_shrink_only_where_the_tread_has_room():
+    """The preferred (roomy) shrink applies on a 40 cm tread, the least one on a 27 cm
+    tread where the preferred one would leave less than min_depth; behind a tread just
+    climbed (a contiguous lower neighbour) the roomy rule keeps the heel on the tread."""
+    kw = dict(riser=(0.1, 0.06), open_=(0.02, 0.0), drop=(0.04, 0.0),
+              roomy=((0.14, 0.10), (0.04, 0.0), (0.04, 0.05)), min_depth=0.05)
+    for depth, roomy in ((0.40, True), (0.27, False)):
+        stairs = builders.stairs(depth=depth, rise=0.15, steps=3)
+        out = heading_footholds(stairs.footholds, np.eye(3), **kw)
+        lo, hi = _x_range_at(out[1])
+        slo, shi = _x_range_at(stairs.footholds[1])
+        front, back = (0.14, 0.05) if roomy else (0.1, 0.0)
+        assert hi == pytest.approx(shi - front, abs=2e-3)
+        assert lo == pytest.approx(slo + back, abs=2e-3)
+
 def builders_yaw(yaw):
     c, s = np.cos(yaw), np.sin(yaw)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
