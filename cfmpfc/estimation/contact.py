@@ -70,6 +70,7 @@ class ContactDetector:
                  spring_stiffness=(1500.0, 1250.0)):
         self.settings = settings or ContactSettings()
         self.k_knee, self.k_heel = (float(k) for k in spring_stiffness)
+        self._thresholds = self.settings.thresholds       # frozen settings: once
         self.reset()
 
     def reset(self, flags=None) -> None:
@@ -97,17 +98,19 @@ class ContactDetector:
         if not math.isfinite(load.sum()):
             self._count = [0] * 4
             return ContactReading(self.flags.copy(), load, False)
-        on, off = self.settings.thresholds
+        on, off = self._thresholds
         s, flags, count = self.settings, self.flags.tolist(), self._count
+        switched = False
         for i, value in enumerate(load.tolist()):
             # count consecutive samples that argue for a switch; reset when they stop
             if (value < off) if flags[i] else (value > on):
                 count[i] += 1
                 if count[i] >= (s.off_cycles if flags[i] else s.on_cycles):
-                    flags[i], count[i] = not flags[i], 0
-            else:
+                    flags[i], count[i], switched = not flags[i], 0, True
+            elif count[i]:
                 count[i] = 0
-        self.flags = np.array(flags, bool)
+        if switched:                  # a new array: earlier readers keep what they saw
+            self.flags = np.array(flags, bool)
         return ContactReading(self.flags.copy(), load, True)
 
 
