@@ -70,7 +70,6 @@ class ContactDetector:
                  spring_stiffness=(1500.0, 1250.0)):
         self.settings = settings or ContactSettings()
         self.k_knee, self.k_heel = (float(k) for k in spring_stiffness)
-        self._thresholds = self.settings.thresholds       # frozen settings: once
         self.reset()
 
     def reset(self, flags=None) -> None:
@@ -98,19 +97,17 @@ class ContactDetector:
         if not math.isfinite(load.sum()):
             self._count = [0] * 4
             return ContactReading(self.flags.copy(), load, False)
-        on, off = self._thresholds
+        on, off = self.settings.thresholds
         s, flags, count = self.settings, self.flags.tolist(), self._count
-        switched = False
         for i, value in enumerate(load.tolist()):
             # count consecutive samples that argue for a switch; reset when they stop
             if (value < off) if flags[i] else (value > on):
                 count[i] += 1
                 if count[i] >= (s.off_cycles if flags[i] else s.on_cycles):
-                    flags[i], count[i], switched = not flags[i], 0, True
-            elif count[i]:
+                    flags[i], count[i] = not flags[i], 0
+            else:
                 count[i] = 0
-        if switched:                  # a new array: earlier readers keep what they saw
-            self.flags = np.array(flags, bool)
+        self.flags = np.array(flags, bool)
         return ContactReading(self.flags.copy(), load, True)
 
 

@@ -20,9 +20,8 @@ With spring-based contact detection (as on the robot) a loaded leg flags both en
 blade foot; when the foot is tilted (toe and heel heights differ by ``blade_tilt``) only
 the lower end is taken to touch.
 
-Each cycle costs one ``computeJointJacobians`` and the frame placements and Jacobians of
-the flagged points (Pinocchio, a few microseconds) plus the filter's 27 x 27 algebra in
-three kernel calls (propagation, the leg update with its encoder noise, the pelvis state).
+Each cycle costs one ``computeJointJacobians`` and four frame placements and Jacobians of
+Pinocchio (a few microseconds) plus the filter's dense 27 x 27 algebra.
 """
 from __future__ import annotations
 
@@ -36,13 +35,11 @@ import pinocchio as pin
 from cfmpfc.estimation.contact import ContactDetector, ContactSettings
 from cfmpfc.estimation.imu import IMU_POSITION
 from cfmpfc.estimation.inekf import CHI2_3DOF_999, InekfNoise, InvariantEKF
-from cfmpfc.estimation.lie import cross, quat_xyzw_to_rot
+from cfmpfc.estimation.lie import cross, quat_xyzw_to_rot, rot_to_quat_xyzw
 from cfmpfc.estimation.sensors import SensorNoise, SensorReading
 from cfmpfc.models.cassie import Cassie, load_cassie
 
 STATUSES = ("ok", "degraded", "lost")
-_DEGRADING = frozenset(("imu_dropout", "joints_invalid", "contact_input_invalid",
-                        "contact_rejected", "bad_time", "large_dt"))
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
@@ -117,8 +114,7 @@ def _finite_sample(imu) -> bool:
 
 
 class LegKinematics:
-    """Toe/heel points in the IMU frame and their joint Jacobians, from joint angles
-    (into buffers that each call overwrites, for the points asked for)."""
+    """Toe/heel points in the IMU frame and their joint Jacobians, from joint angles."""
 
     def __init__(self, cassie: Cassie, imu_position):
         self.model = cassie.model
@@ -127,21 +123,18 @@ class LegKinematics:
         self.r = np.asarray(imu_position, float)
         self._q = pin.neutral(self.model)                # pelvis at the origin
         self.nj = cassie.nv - 6
-        self._y, self._J = np.zeros((4, 3)), np.zeros((4, 3, self.nj))
 
-    def __call__(self, q_joints, points=(True,) * 4) -> tuple[np.ndarray, np.ndarray]:
-        """(y (4, 3), J (4, 3, n_joints)): points relative to the IMU, pelvis axes. Only
-        the rows of ``points`` (4 bools) are computed; the others keep older values."""
-        m, d, y, J, r = self.model, self.data, self._y, self._J, self.r
-        if not any(points):
-            return y, J
+    def __call__(self, q_joints) -> tuple[np.ndarray, np.ndarray]:
+        """(y (4, 3), J (4, 3, n_joints)): points relative to the IMU, pelvis axes."""
+        m, d = self.model, self.data
         self._q[7:] = q_joints
         pin.computeJointJacobians(m, d, self._q)
+        y = np.empty((4, 3))
+        J = np.empty((4, 3, self.nj))
         for k, f in enumerate(self.frames):
-            if points[k]:
-                y[k] = pin.updateFramePlacement(m, d, f).translation - r
-                J[k] = pin.getFrameJacobian(m, d, f, LWA)[:3, 6:]
-        return y, J
+            y[k] = pin.updateFramePlacement(m, d, f).translation
+            J[k] = pin.getFrameJacobian(m, d, f, LWA)[:3, 6:]
+        return y - self.r, J
 
 
 class CassieStateEstimator:
@@ -162,7 +155,8 @@ class CassieStateEstimator:
         enc = s.sensors.encoder_position ** 2
         self._enc_var, self._kin_var = enc, s.kinematic_std ** 2
         self._blade_rule = s.contact.source == "spring"
-        self._eye3 = np.eye(3)
+        self._eyes = [np.eye(3 * k) for k in range(5)]
+        self._eye3 = self._eyes[1]
         self.t = None
 
     # --- life cycle -------------------------------------------------------------------
@@ -210,12 +204,11 @@ class CassieStateEstimator:
                      and math.isfinite(qj @ qj + vj @ vj))
         if joints_ok:
             self._q_joints, self._v_joints = qj, vj
-            detected = self.detector.update(reading.contact_forces,
-                                            qj[self._springs] if self._blade_rule else None)
+            y, J = self.kinematics(qj)
+            detected = self.detector.update(reading.contact_forces, qj[self._springs])
             if not detected.valid:
                 events.append("contact_input_invalid")
             flags = detected.flags
-            y, J = self.kinematics(qj, flags.tolist())       # the flagged points are used
             if self._blade_rule:
                 flags = self._lower_end(flags, y)
             t2 = time.perf_counter()
@@ -225,15 +218,14 @@ class CassieStateEstimator:
             detected = None
             t2 = time.perf_counter()
 
-        t3 = time.perf_counter()
-        body = f.body_state(gyro, self._r)           # None: the filter is not finite
-        if body is None:
+        if f.finite():
+            self._good = f.snapshot()
+        else:
             events.append("filter_reset")
             f.restore(self._good)
             self._rejects = [0] * 4
-            body = f.body_state(gyro, self._r)
-        self._good = f.snapshot()
-        est = self._estimate(t, gyro, self.detector.flags.copy(), tuple(events), body)
+        t3 = time.perf_counter()
+        est = self._estimate(t, gyro, self.detector.flags.copy(), tuple(events))
         t4 = time.perf_counter()
         est.timings = {"propagate": t1 - t0, "kinematics": t2 - t1, "correct": t3 - t2,
                        "output": t4 - t3, "total": t4 - t0}
@@ -284,7 +276,10 @@ class CassieStateEstimator:
                 active[i], rejects[i] = 0, 0
         held = [i for i in range(4) if active[i]]
         if held:
-            res = f.correct_legs(held, y, J, self._enc_var, self._kin_var, s.gate)
+            R = f.R
+            RJ = np.matmul(R, J[held]).reshape(-1, J.shape[2])       # world axes
+            N = self._enc_var * (RJ @ RJ.T) + self._kin_var * self._eyes[len(held)]
+            res = f.correct(held, y[held], N, s.gate)
             for i, ok in zip(held, res.accepted.tolist()):
                 if ok:
                     rejects[i] = 0
@@ -313,25 +308,24 @@ class CassieStateEstimator:
             elif still[i] == 0 and "contact_moving" not in events:
                 events.append("contact_moving")
 
-    def _estimate(self, t, gyro, detected, events, body=None) -> StateEstimate:
-        """The estimate from the filter (``body``: its ``body_state``, if at hand) and the
-        joints; the biases are views of one copy of the mean."""
-        f = self.filter
-        if body is None:
-            body = f.body_state(gyro, self._r)
-        x = f.snapshot()
-        q = np.concatenate([body[0], self._q_joints])
-        v = np.concatenate([body[1], self._v_joints])
-        if not events:
-            status = "ok"
-        elif "imu_lost" in events or "filter_reset" in events:
-            status = "lost"
-        elif any(e in _DEGRADING for e in events):
-            status = "degraded"
-        else:
-            status = "ok"
-        return StateEstimate(t, q, v, f.P.copy(), f.active.astype(bool), detected,
-                             x[f.ibg + 6:f.ibg + 9], x[f.iba + 6:f.iba + 9], status, events)
+    def _estimate(self, t, gyro, detected, events) -> StateEstimate:
+        f, r, R = self.filter, self._r, self.filter.R
+        w = gyro - f.bg
+        q = np.empty(self.cassie.nq)
+        q[:3] = f.p - R @ r
+        q[3:7] = rot_to_quat_xyzw(R)
+        q[7:] = self._q_joints
+        v = np.empty(self.cassie.nv)
+        v[:3] = R.T @ f.v - cross(w, r)
+        v[3:6] = w
+        v[6:] = self._v_joints
+        lost = "imu_lost" in events or "filter_reset" in events
+        degraded = any(e in events for e in ("imu_dropout", "joints_invalid",
+                                             "contact_input_invalid", "contact_rejected",
+                                             "bad_time", "large_dt"))
+        status = "lost" if lost else "degraded" if degraded else "ok"
+        return StateEstimate(t, q, v, f.P.copy(), f.active.astype(bool), detected, f.bg.copy(),
+                             f.ba.copy(), status, tuple(events))
 
 
 __all__ = ["CassieStateEstimator", "EstimatorSettings", "LegKinematics", "STATUSES",

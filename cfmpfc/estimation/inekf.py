@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cfmpfc.estimation.imu import ImuNoise
-from cfmpfc.estimation.lie import cross, gammas, rot_to_quat_xyzw, skew, skews
+from cfmpfc.estimation.lie import gammas, skew, skews
 from cfmpfc.estimation.checks import require_numbers
 
 CHI2_3DOF_999 = 16.266      # chi-square(3) 99.9 % quantile: innovation gate per contact
@@ -131,7 +131,7 @@ class InvariantEKF:
         self._x = np.zeros(21 + 3 * K)
         self._P = np.zeros((self.dim, self.dim))
         self._active = np.zeros(K, np.intc)
-        self._kernel = self._legs = self._body = None
+        self._kernel = None
         if backend != "numpy":
             from cfmpfc.estimation.inekf_kernel import kernel, kernel_backend
             self._kernel = kernel()
@@ -363,62 +363,6 @@ class InvariantEKF:
         self._retract(z @ KT)
         return CorrectionResult(ok, maha)
 
-    def correct_legs(self, contacts, y, J, encoder_var: float, model_var: float,
-                     gate: float = math.inf) -> CorrectionResult:
-        """:meth:`correct` from leg kinematics, the noise built from the joint encoders':
-        ``y`` (K, 3) and ``J`` (K, 3, n_joints) are every slot's point (IMU frame) and its
-        joint Jacobian (IMU axes); for the ``contacts`` used, ``N = encoder_var (R J)(R
-        J)^T + model_var I`` in world axes (the points of one leg share encoders). The
-        kernel does it in one call; numpy builds ``N`` and calls :meth:`correct`."""
-        k = len(contacts)
-        J = np.asarray(J, float)
-        if k == 0:
-            return CorrectionResult(np.zeros(0, bool), np.zeros(0))
-        if self._kernel is None:
-            rows = [int(c) for c in contacts]
-            RJ = np.matmul(self.R, J[rows]).reshape(-1, J.shape[2])     # world axes
-            N = encoder_var * (RJ @ RJ.T) + model_var * np.eye(3 * k)
-            return self.correct(rows, np.asarray(y, float)[rows], N, gate)
-        legs = self._legs
-        if legs is None or legs[1].shape != J.shape:
-            yb, Jb = np.zeros((self.K, 3)), np.zeros(J.shape)
-            legs = self._legs = (yb, Jb, yb.ctypes.data, Jb.ctypes.data)
-        legs[0][...], legs[1][...] = y, J
-        cidx = self._cidx
-        for a, c in enumerate(contacts):
-            cidx[a] = c
-        px, pP, _, _, _, pacc, pmaha, pc = self._ptr[:8]
-        used = self._kernel[2](self.K, px, pP, k, pc, legs[2], legs[3], J.shape[2],
-                               float(encoder_var), float(model_var), float(gate), pacc, pmaha)
-        return self._correction(k, used)
-
-    def _correction(self, k: int, used: int) -> CorrectionResult:
-        if used < 0:                   # S not positive definite: nothing was changed
-            return CorrectionResult(np.zeros(k, bool), np.full(k, np.inf))
-        return CorrectionResult(self._acc[:k].astype(bool), self._maha[:k].copy())
-
-    def body_state(self, gyro, r) -> tuple[np.ndarray, np.ndarray] | None:
-        """Pose and velocity of the body frame at ``-r`` from the IMU (IMU frame axes
-        aligned with the body): ``(position, quaternion [x, y, z, w] with w >= 0)`` as one
-        7-vector and ``(R^T v - w x r, w)`` with ``w = gyro - b_g``; None when the mean or
-        the covariance is not finite."""
-        if self._kernel is not None:
-            if self._body is None:
-                qb, vb, rb = np.zeros(7), np.zeros(6), np.zeros(3)
-                self._body = (qb, vb, rb, *(a.ctypes.data for a in (qb, vb, rb)))
-            qb, vb, rb, pq, pv, pr = self._body
-            io = self._io
-            io[:3], rb[:] = gyro, r
-            if self._kernel[3](self.K, self._ptr[0], self._ptr[1], self._ptr[4], pr, pq, pv) != 1:
-                return None
-            return qb.copy(), vb.copy()
-        if not self.finite():
-            return None
-        R, r = self.R, np.asarray(r, float)
-        w = np.asarray(gyro, float) - self.bg
-        return (np.concatenate([self.p - R @ r, rot_to_quat_xyzw(R)]),
-                np.concatenate([R.T @ self.v - cross(w, r), w]))
-
     def _correct_c(self, contacts, ys, N, gate) -> CorrectionResult:
         k = len(contacts)
         self._cidx[:k] = contacts
@@ -426,7 +370,9 @@ class InvariantEKF:
         self._N[:9 * k * k] = np.ravel(N)
         px, pP, _, _, _, pacc, pmaha, pc, pys, pN = self._ptr
         used = self._kernel[1](self.K, px, pP, k, pc, pys, pN, float(gate), pacc, pmaha)
-        return self._correction(k, used)
+        if used < 0:                   # S not positive definite: nothing was changed
+            return CorrectionResult(np.zeros(k, bool), np.full(k, np.inf))
+        return CorrectionResult(self._acc[:k].astype(bool), self._maha[:k].copy())
 
     def _retract(self, delta: np.ndarray) -> None:
         """``X <- exp(delta) X``, biases added (inactive slots stay zero: their delta is)."""

@@ -6,9 +6,6 @@ filter numpy's per-call overhead (some 60 small calls a cycle) costs far more th
 arithmetic. The C side exploits the transition's sparsity (``Phi = I`` plus the gravity and
 bias blocks) in ``Phi M Phi^T`` and solves the correction by Cholesky. Without a compiler
 the filter runs on numpy and says so (:func:`kernel_backend`). Tests check both agree.
-Two more calls save the estimator numpy's small calls: the leg update that builds its
-noise from the encoders through the contact Jacobians (``correct_legs``), and the pelvis
-pose and velocity with the finiteness check (``body_state``).
 
 Buffers (row-major doubles): ``x = [R (9), v, p, d_1..d_K, b_g, b_a]``, ``P`` (n x n),
 ``prm = [gyro_density^2, accel_density^2, gyro_walk^2, accel_walk^2, contact_density^2,
@@ -167,33 +164,25 @@ int cfmpfc_inekf_propagate(int K, double *x, double *P, const int *active, const
         if (active[c])
             for (int i = 0; i < 3; i++) M[(9 + 3 * c + i) * n + 9 + 3 * c + i] += prm[4] * dt;
 
-    /* P = Phi M Phi^T over the nonzeros of Phi's rows: T = Phi M, then Phi T^T (= (T
-     * Phi^T)^T as M is symmetric), row by row so that the inner loops run along rows */
+    /* P = Phi M Phi^T over the nonzeros of Phi's rows */
     static int nz[MAXN][MAXN], nnz[MAXN];
     for (int i = 0; i < n; i++) {
         nnz[i] = 0;
         for (int j = 0; j < n; j++)
             if (Phi[i * n + j] != 0.0) nz[i][nnz[i]++] = j;
     }
-    for (int pass = 0; pass < 2; pass++) {      /* T = Phi M; then M = Phi T^T */
-        const double *B = pass == 0 ? M : T;    /* rows of M, or of T^T (after transposing) */
-        double *out = pass == 0 ? T : M;
-        for (int i = 0; i < n; i++) {
-            double *o = out + i * n;
-            for (int c = 0; c < n; c++) o[c] = 0.0;
-            for (int q = 0; q < nnz[i]; q++) {
-                const double a = Phi[i * n + nz[i][q]], *b = B + nz[i][q] * n;
-                for (int c = 0; c < n; c++) o[c] += a * b[c];
-            }
+    for (int i = 0; i < n; i++)
+        for (int c = 0; c < n; c++) {
+            double s = 0.0;
+            for (int q = 0; q < nnz[i]; q++) s += Phi[i * n + nz[i][q]] * M[nz[i][q] * n + c];
+            T[i * n + c] = s;
         }
-        if (pass == 0)                          /* T <- T^T in place */
-            for (int i = 0; i < n; i++)
-                for (int c = i + 1; c < n; c++) {
-                    double t = T[i * n + c];
-                    T[i * n + c] = T[c * n + i];
-                    T[c * n + i] = t;
-                }
-    }
+    for (int i = 0; i < n; i++)
+        for (int l = 0; l < n; l++) {
+            double s = 0.0;
+            for (int q = 0; q < nnz[l]; q++) s += T[i * n + nz[l][q]] * Phi[l * n + nz[l][q]];
+            M[i * n + l] = s;
+        }
     for (int i = 0; i < n; i++)
         for (int l = 0; l < n; l++) P[i * n + l] = 0.5 * (M[i * n + l] + M[l * n + i]);
     memcpy(R, R1, sizeof(double) * 9);
@@ -284,39 +273,27 @@ int cfmpfc_inekf_correct(int K, double *x, double *P, int k, const int *contacts
         memcpy(X + a * n, HP + keep[a] * n, sizeof(double) * n);
     }
     if (cholesky(Sa, mm, mm) != 0) return -1;
-    /* X = S^-1 HP: the substitutions of chol_solve on all columns at once, row-wise */
-    for (int a = 0; a < mm; a++) {
-        double *xa = X + a * n;
-        for (int b = 0; b < a; b++) {
-            const double l = Sa[a * mm + b], *xb = X + b * n;
-            for (int c = 0; c < n; c++) xa[c] -= l * xb[c];
-        }
-        for (int c = 0; c < n; c++) xa[c] /= Sa[a * mm + a];
+    static double col[MAXM];
+    for (int c = 0; c < n; c++) {                 /* X = S^-1 HP, column by column */
+        for (int a = 0; a < mm; a++) col[a] = X[a * n + c];
+        chol_solve(Sa, mm, mm, col);
+        for (int a = 0; a < mm; a++) X[a * n + c] = col[a];
     }
-    for (int a = mm - 1; a >= 0; a--) {
-        double *xa = X + a * n;
-        for (int b = a + 1; b < mm; b++) {
-            const double l = Sa[b * mm + a], *xb = X + b * n;
-            for (int c = 0; c < n; c++) xa[c] -= l * xb[c];
-        }
-        for (int c = 0; c < n; c++) xa[c] /= Sa[a * mm + a];
+    static double delta[MAXN];
+    for (int c = 0; c < n; c++) {
+        double s = 0.0;
+        for (int a = 0; a < mm; a++) s += za[a] * X[a * n + c];
+        delta[c] = s;
     }
-    static double delta[MAXN], G[MAXN * MAXN];
-    for (int c = 0; c < n; c++) delta[c] = 0.0;
-    for (int a = 0; a < mm; a++)
-        for (int c = 0; c < n; c++) delta[c] += za[a] * X[a * n + c];
-    for (int i = 0; i < n * n; i++) G[i] = 0.0;   /* G = X^T HP, one row of X at a time */
-    for (int a = 0; a < mm; a++) {
-        const double *h = HP + keep[a] * n, *xa = X + a * n;
-        for (int i = 0; i < n; i++) {
-            const double xi = xa[i];
-            double *g = G + i * n;
-            for (int l = 0; l < n; l++) g[l] += xi * h[l];
-        }
-    }
-    for (int i = 0; i < n; i++)                   /* P -= G, symmetrised */
+    for (int i = 0; i < n; i++)                   /* P -= X^T HP, symmetrised */
         for (int l = i; l < n; l++) {
-            double val = 0.5 * ((P[i * n + l] - G[i * n + l]) + (P[l * n + i] - G[l * n + i]));
+            double s1 = 0.0, s2 = 0.0;
+            for (int a = 0; a < mm; a++) {
+                const double *h = HP + keep[a] * n;
+                s1 += X[a * n + i] * h[l];
+                s2 += X[a * n + l] * h[i];
+            }
+            double val = 0.5 * ((P[i * n + l] - s1) + (P[l * n + i] - s2));
             P[i * n + l] = P[l * n + i] = val;
         }
     /* X <- exp(delta) X, biases added */
@@ -333,98 +310,16 @@ int cfmpfc_inekf_correct(int K, double *x, double *P, int k, const int *contacts
     for (int r = 0; r < 6; r++) x[nb + 6 + r] += delta[nb + r];
     return mm / 3;
 }
-
-#define MAXJ 32
-
-/* The leg-kinematics update with its noise from the encoders: for the requested slots,
- * N = enc_var (R J)(R J)^T + kin_var I (world axes; R J stacks R J_i over the contacts),
- * then cfmpfc_inekf_correct. y (K x 3) and J (K x 3 x nj) hold one row per contact slot. */
-int cfmpfc_inekf_correct_legs(int K, double *x, double *P, int k, const int *contacts,
-                              const double *y, const double *J, int nj, double enc_var,
-                              double kin_var, double gate, int *accepted, double *maha)
-{
-    if (K < 1 || K > MAXK || k < 0 || k > K || nj < 1 || nj > MAXJ) return -1;
-    const int m = 3 * k;
-    static double ys[MAXM], RJ[MAXM * MAXJ], N[MAXM * MAXM];
-    const double *R = x;
-    for (int a = 0; a < k; a++) {
-        const double *Ja = J + 3 * nj * contacts[a];
-        for (int r = 0; r < 3; r++) {
-            ys[3 * a + r] = y[3 * contacts[a] + r];
-            for (int c = 0; c < nj; c++)
-                RJ[(3 * a + r) * nj + c] = R[3 * r] * Ja[c] + R[3 * r + 1] * Ja[nj + c]
-                                           + R[3 * r + 2] * Ja[2 * nj + c];
-        }
-    }
-    for (int a = 0; a < m; a++)
-        for (int b = a; b < m; b++) {
-            double s = 0.0;
-            for (int c = 0; c < nj; c++) s += RJ[a * nj + c] * RJ[b * nj + c];
-            N[a * m + b] = N[b * m + a] = enc_var * s + (a == b ? kin_var : 0.0);
-        }
-    return cfmpfc_inekf_correct(K, x, P, k, contacts, ys, N, gate, accepted, maha);
-}
-
-/* A body frame at -r from the IMU (the pelvis): q = [p - R r, quaternion x y z w of R (w >=
- * 0, Shepperd's method)], v = [R^T v - w x r, w] with w = gyro - b_g. Returns 0 and writes
- * nothing when the mean or the covariance is not finite, else 1. */
-int cfmpfc_inekf_body_state(int K, const double *x, const double *P, const double *gyro,
-                            const double *r, double *q, double *vb)
-{
-    if (K < 1 || K > MAXK) return -1;
-    const int n = 15 + 3 * K, nb = 9 + 3 * K;
-    double s = 0.0;
-    for (int i = 0; i < nb + 12; i++) s += x[i];
-    for (int i = 0; i < n * n; i++) s += P[i];
-    if (!isfinite(s)) return 0;
-    const double *R = x, *v = x + 9, *p = x + 12, *bg = x + nb + 6;
-    double w[3] = {gyro[0] - bg[0], gyro[1] - bg[1], gyro[2] - bg[2]}, t[3], qq[4];
-    mv3(R, r, t);
-    for (int i = 0; i < 3; i++) q[i] = p[i] - t[i];
-    double tr = R[0] + R[4] + R[8];
-    if (tr > 0) {
-        double sq = 2.0 * sqrt(tr + 1.0);
-        qq[0] = (R[7] - R[5]) / sq;
-        qq[1] = (R[2] - R[6]) / sq;
-        qq[2] = (R[3] - R[1]) / sq;
-        qq[3] = sq / 4.0;
-    } else {
-        int i = 0;
-        if (R[4] > R[0]) i = 1;
-        if (R[8] > R[4 * i]) i = 2;
-        int j = (i + 1) % 3, l = (i + 2) % 3;
-        double arg = 1.0 + R[4 * i] - R[4 * j] - R[4 * l];
-        double sq = 2.0 * sqrt(arg > 1e-300 ? arg : 1e-300);
-        qq[i] = sq / 4.0;
-        qq[j] = (R[3 * j + i] + R[3 * i + j]) / sq;
-        qq[l] = (R[3 * l + i] + R[3 * i + l]) / sq;
-        qq[3] = (R[3 * l + j] - R[3 * j + l]) / sq;
-    }
-    double norm = sqrt(qq[0] * qq[0] + qq[1] * qq[1] + qq[2] * qq[2] + qq[3] * qq[3]);
-    double sign = qq[3] / norm < 0 ? -1.0 : 1.0;
-    for (int i = 0; i < 4; i++) q[3 + i] = sign * qq[i] / norm;
-    for (int i = 0; i < 3; i++)              /* R^T v */
-        t[i] = R[i] * v[0] + R[3 + i] * v[1] + R[6 + i] * v[2];
-    vb[0] = t[0] - (w[1] * r[2] - w[2] * r[1]);
-    vb[1] = t[1] - (w[2] * r[0] - w[0] * r[2]);
-    vb[2] = t[2] - (w[0] * r[1] - w[1] * r[0]);
-    for (int i = 0; i < 3; i++) vb[3 + i] = w[i];
-    return 1;
-}
 """
 
-# -O3 vectorises the row loops (no -ffast-math, no -march: the arithmetic stays IEEE in order)
-FLAGS = ("-O3", "-funroll-loops", "-fPIC", "-shared")
 _LIB: dict = {}
 
 
 def kernel():
-    """(propagate, correct, correct_legs, body_state) C functions, or None when no compiler
-    could build them."""
+    """(propagate, correct) C functions, or None when no compiler could build them."""
     if "fns" not in _LIB:
-        from cfmpfc.sqp.codegen import CodegenSettings, build_c_library
-        built = build_c_library({"inekf.c": C_SOURCE}, "inekf_kernel",
-                                CodegenSettings(flags=FLAGS))
+        from cfmpfc.sqp.codegen import build_c_library
+        built = build_c_library({"inekf.c": C_SOURCE}, "inekf_kernel")
         fns = None
         if built.library is not None:
             vp, i, dbl = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
@@ -432,12 +327,7 @@ def kernel():
             prop.restype, prop.argtypes = i, [i, vp, vp, vp, vp, vp, dbl, dbl, dbl, vp]
             corr = built.library.cfmpfc_inekf_correct
             corr.restype, corr.argtypes = i, [i, vp, vp, i, vp, vp, vp, dbl, vp, vp]
-            legs = built.library.cfmpfc_inekf_correct_legs
-            legs.restype = i
-            legs.argtypes = [i, vp, vp, i, vp, vp, vp, i, dbl, dbl, dbl, vp, vp]
-            body = built.library.cfmpfc_inekf_body_state
-            body.restype, body.argtypes = i, [i, vp, vp, vp, vp, vp, vp]
-            fns = (prop, corr, legs, body)
+            fns = (prop, corr)
         _LIB["fns"], _LIB["why"] = fns, built.record.message
     return _LIB["fns"]
 

@@ -14,7 +14,6 @@ from cfmpfc.estimation.contact import ContactSettings
 from cfmpfc.estimation.estimator import CassieStateEstimator, EstimatorSettings
 from cfmpfc.estimation.evaluate import monte_carlo_nees, run_estimator
 from cfmpfc.estimation.imu import ImuSample
-from cfmpfc.estimation.inekf_kernel import kernel, kernel_backend
 from cfmpfc.estimation.lie import quat_xyzw_to_rot
 from cfmpfc.estimation.sensors import SensorReading
 from cfmpfc.models.cassie import load_cassie
@@ -144,36 +143,6 @@ def test_short_impact_spike_is_debounced(logs, cassie, estimator):
     run = run_estimator(log, estimator=estimator,
                         perturb=with_forces(log, 0.08, 0.08 + 2.5e-3, [0, 1, 2, 3]))
     assert not any(e.detected.any() or e.contacts.any() for e in run.estimates)
-
-
-@pytest.mark.slow
-def test_compiled_cycle_equals_the_numpy_estimator(logs, cassie):
-    """The compiled path (kernel leg update with its encoder noise, kernel pelvis state,
-    only the flagged points' kinematics) against the numpy filter and the noise built in
-    numpy, step by step on a foot lift with a late contact release (rejections, a drop)
-    and an IMU dropout: the same estimates, statuses and events."""
-    if kernel() is None:
-        pytest.skip(f"InEKF C kernel unavailable: {kernel_backend()}")
-    log = scenario(logs, cassie, "foot_lift")
-    late = with_forces(log, 0.70, 1.0, [2, 3])
-    k0 = int(np.searchsorted(log.t, 0.5))
-
-    def perturb(k, reading):
-        reading = late(k, reading)
-        return dataclasses.replace(reading, imu=None) if k0 <= k < k0 + 40 else reading
-
-    runs = [run_estimator(log, EstimatorSettings(backend=b), perturb=perturb)
-            for b in ("c", "numpy")]
-    assert {"contact_rejected", "contact_dropped", "imu_dropout"} <= set(runs[0].report.events)
-    for a, b in zip(*(r.estimates for r in runs)):
-        assert a.status == b.status and a.events == b.events
-        assert a.contacts.tolist() == b.contacts.tolist()
-        assert a.detected.tolist() == b.detected.tolist()
-        assert a.q == pytest.approx(b.q, rel=1e-9, abs=1e-12)
-        assert a.v == pytest.approx(b.v, rel=1e-9, abs=1e-12)
-        assert a.covariance == pytest.approx(b.covariance, rel=1e-9, abs=1e-15)
-        assert a.gyro_bias == pytest.approx(b.gyro_bias, rel=1e-9, abs=1e-15)
-        assert a.accel_bias == pytest.approx(b.accel_bias, rel=1e-9, abs=1e-15)
 
 
 def test_non_finite_inputs_give_statuses_never_exceptions(cassie):

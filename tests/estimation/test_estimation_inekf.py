@@ -337,43 +337,6 @@ def test_kernel_runs_the_numpy_equations():
     assert b.backend == "c" and a.backend == "numpy"
 
 
-@pytest.mark.parametrize("backend", ["numpy", "c"])
-def test_leg_update_and_body_state_equal_their_equations(backend):
-    """``correct_legs`` is ``correct`` with N = s_e^2 (R J)(R J)^T + s_k^2 I written out
-    here (blocks per contact pair); ``body_state`` is the pelvis pose and velocity
-    (p - R r, the quaternion of R, R^T v - w x r, w), reset from a random state."""
-    if backend == "c" and kernel() is None:
-        pytest.skip(f"InEKF C kernel unavailable: {kernel_backend()}")
-    rng = np.random.default_rng(11)
-    a = random_filter(rng, backend="numpy")
-    b = InvariantEKF(K, backend=backend)
-    b.reset(a.R, a.v, a.p, a.bg, a.ba, a.P)
-    b.d, b.active = a.d, a.active
-    held = [int(i) for i in np.flatnonzero(a.active)]
-    y = np.array([a.R.T @ (a.d[i] - a.p) for i in range(K)]) + rng.normal(0, 1e-3, (K, 3))
-    J = rng.normal(size=(K, 3, 16)) * 0.3
-    enc, kin = 4e-8, 9e-6
-    N = np.zeros((3 * len(held),) * 2)
-    for u, i in enumerate(held):
-        for w, j in enumerate(held):
-            N[3 * u:3 * u + 3, 3 * w:3 * w + 3] = enc * (a.R @ J[i]) @ (a.R @ J[j]).T
-    N += kin * np.eye(len(N))
-    ra = a.correct(held, y[held], N, gate=16.27)
-    rb = b.correct_legs(held, y, J, enc, kin, gate=16.27)
-    assert ra.accepted.tolist() == rb.accepted.tolist() and ra.accepted.all()
-    assert rb.mahalanobis == pytest.approx(ra.mahalanobis, rel=1e-9)
-    assert b.P == pytest.approx(a.P, rel=1e-9, abs=1e-15)
-    assert b._x == pytest.approx(a._x, rel=1e-9, abs=1e-12)
-    gyro, r = rng.normal(size=3), np.array([0.03, -0.01, -0.08])
-    pose, vel = b.body_state(gyro, r)
-    w = gyro - b.bg
-    assert pose[:3] == pytest.approx(b.p - b.R @ r, abs=1e-12)
-    assert pose[6] >= 0 and quat_xyzw_to_rot(pose[3:7]) == pytest.approx(b.R, abs=1e-12)
-    assert vel == pytest.approx(np.concatenate([b.R.T @ b.v - np.cross(w, r), w]), abs=1e-12)
-    b.P[0, 0] = np.nan
-    assert b.body_state(gyro, r) is None
-
-
 def test_bad_settings_raise():
     with pytest.raises(ValueError, match="contact_density"):
         InekfNoise(contact_density=-1.0)
