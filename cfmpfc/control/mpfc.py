@@ -78,7 +78,7 @@ class MpfcController:
         self._last: MpfcOutput | None = None
         self._last_t = 0.0
         self._pruned: tuple | None = None
-        self.stats = {"solves": 0, "fallbacks": 0, "statuses": {}}
+        self.stats = {"solves": 0, "fallbacks": 0, "crossover_relaxed": 0, "statuses": {}}
         self.record_problems = False
         self.recorded: list = []
 
@@ -138,6 +138,13 @@ class MpfcController:
             tick.trust_center = None  # the trust region can cut off every foothold: drop it once
             result, more = self._solve(tick)
             elapsed += more
+        if result is None and s.crossover_min < s.crossover_margin:
+            # a foothold narrower than two margins (a perceived beam) leaves no room for the
+            # preferred lateral gap between the feet: retry once with the least one
+            tick.crossover_margin = s.crossover_min
+            result, more = self._solve(tick)
+            elapsed += more
+            self.stats["crossover_relaxed"] += int(result is not None)
         self.stats["solves"] += 1
         if result is None:
             return self._fallback(t, MpfcStatus.SOLVE_FAILED, "solver found no solution", elapsed)

@@ -68,6 +68,7 @@ class MpfcSettings:
     soft_cost: float = 1000.0
     big_m: float = 10.0
     crossover_margin: float = 0.04
+    crossover_min: float = 0.04         # the margin a solve infeasible with the one above retries
     trust_region_min: float = 0.04
     reset: str = "split"
     cost: str = "subspace"
@@ -84,7 +85,8 @@ class MpfcSettings:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: must be positive, got {v!r}")
-        for name in ("step_width", "w_T", "w_u", "crossover_margin", "trust_region_min",
+        for name in ("step_width", "w_T", "w_u", "crossover_margin", "crossover_min",
+                     "trust_region_min",
                      "regularisation"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
@@ -164,6 +166,7 @@ class MpfcTick:
     footholds: FootholdSet          # candidate footholds (already pruned)
     trust_center: np.ndarray | None = None   # previous p_1 solution, if any
     trust_radius: float = np.inf
+    crossover_margin: float | None = None    # None: the settings' (a retry may relax it)
 
 
 class AlipMpfcProblem:
@@ -288,8 +291,9 @@ class AlipMpfcProblem:
         signs = sigma * self._alternating
         rhs = np.zeros(s.horizon)
         rhs[0] = p0[1]
-        self.lA[self._cross_rows] = np.where(signs > 0, rhs + s.crossover_margin, -np.inf)
-        self.uA[self._cross_rows] = np.where(signs > 0, np.inf, rhs - s.crossover_margin)
+        margin = s.crossover_margin if tick.crossover_margin is None else tick.crossover_margin
+        self.lA[self._cross_rows] = np.where(signs > 0, rhs + margin, -np.inf)
+        self.uA[self._cross_rows] = np.where(signs > 0, np.inf, rhs - margin)
         # cost: f is linear in (v_des, p_0, T*, sigma), precomputed as one matrix; the constant
         # (the cost at z = 0) is quadratic in the same numbers
         theta = np.array([v_des[0], v_des[1], p0[0], p0[1], p0[2], tick.t_nominal, sigma])

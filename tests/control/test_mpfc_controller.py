@@ -5,6 +5,7 @@ import pytest
 from cfmpfc.control.mpfc import ControllerSettings, MpfcController, MpfcStatus
 from cfmpfc.models.alip import Stance
 from cfmpfc.terrain import ConvexFoothold, FootholdSet, flat
+from cfmpfc.transcription.alip_mpfc import MpfcSettings
 
 X = np.array([0.0, 0.05, -1.0, 5.0])
 
@@ -60,8 +61,24 @@ def test_infeasible_problem_reports_solve_failed():
     assert out.status is MpfcStatus.SOLVE_FAILED and out.fallback
 
 
+def test_a_foothold_too_narrow_for_the_margin_retries_with_the_least_one():
+    """A strip 2 cm left of the crossover line at 7 cm (left stance at y = 7.5 cm): no
+    right footstep keeps 7 cm, one keeps the 4 cm floor; without a floor it fails."""
+    strip = FootholdSet([ConvexFoothold.rectangle([1.0, 0.11, 0.0], 4.0, 0.18)])  # y 2..20 cm
+    c = _controller(strip, mpfc=MpfcSettings(crossover_margin=0.07, crossover_min=0.04))
+    out = c.step(0.15, X, [0.4, 0.0])
+    assert out.status is MpfcStatus.SOLVED and not out.fallback
+    assert 0.02 - 1e-6 <= out.next_footstep[1] <= 0.075 - 0.04 + 1e-6
+    assert c.stats["crossover_relaxed"] == 1
+    strict = _controller(strip, mpfc=MpfcSettings(crossover_margin=0.07, crossover_min=0.07))
+    assert strict.step(0.15, X, [0.4, 0.0]).status is MpfcStatus.SOLVE_FAILED
+    assert strict.stats["crossover_relaxed"] == 0
+
+
 def test_bad_settings():
     with pytest.raises(ValueError, match="solver"):
         ControllerSettings(solver="nope")
     with pytest.raises(ValueError, match="admm_weight"):
         ControllerSettings(admm_weight=(1, 0, 1))
+    with pytest.raises(ValueError, match="crossover_min"):
+        MpfcSettings(crossover_min=-0.01)
