@@ -230,6 +230,13 @@ def test_walks_stairs_up_and_down():
 
 
 @pytest.mark.slow
+def test_walks_40_cm_stairs_up_and_down():
+    """The 40 x 15 cm stairs of section 7.1 (issue 14's scene) on ground truth: the toe
+    keeps room before each riser and the heel stays on each tread just climbed."""
+    assert_walked(run_scene("stairs40"), 3.7)
+
+
+@pytest.mark.slow
 def test_alip_filter_smooths_what_mpfc_sees_on_the_estimated_state():
     """Section 7.3 in the loop: on the invariant EKF's state the measured angular momentum
     jumps from cycle to cycle (impacts, velocity noise); the ALIP Kalman filter's state,
