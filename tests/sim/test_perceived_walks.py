@@ -1,9 +1,9 @@
 """Closed loops with perception and estimation (issue 14, item 3): ALIP MPFC + OSC on the
 invariant EKF's state and the depth camera's footholds.
 
-Only the beam is here: the 40 x 15 cm stairs and the bricks are not walked yet by the
-walking controller even with ground truth (see the perception notes); their closed-loop
-tests belong with the controller's progress. The footholds' latency is fixed (10 ms,
+Only the beam is here: the 40 x 15 cm stairs are walked on ground truth (the slow test in
+tests/control/test_walking.py) but not yet on perceived footholds, and the bricks not at
+all (README, "Perception and estimation in the loop"). The footholds' latency is fixed (10 ms,
 above the measured perception cycle) so that the outcome repeats: the perceived tread
 (13-15 cm) is at the controller's limit, and a measured latency changes from run to run.
 """
