@@ -20,8 +20,7 @@ Nothing is transformed but the transitions:
   HPIPM treats lg = ug as two inequalities without interior, and with the no-slip rows
   of every stance knot the iteration stalls (MIN_STEP, stationarity residual 1e-1..1e2
   on whole-body and CF-MPFC QPs); 1e-7 of width is enough on most QPs, 1e-6 on the
-  cold start of CF-MPFC (13-20 iterations, HPIPM's "robust" mode); a solve that still
-  stalls is repeated once with 10x the width (``info["retries"]``, ``info["eq_width"]``);
+  cold start of CF-MPFC (13-20 iterations, HPIPM's "robust" mode);
 - variables are scaled by 1/sqrt(P_ii) (Jacobi, as `FixedPatternQp`) and general rows
   to unit infinity norm before the mapping; x and y are unscaled on the way out;
 - each entry of P and q goes to the first stage holding its variables (Q_k, S_k, R_k).
@@ -30,6 +29,19 @@ The OCP QP is the sparse QP with copies of the carried variables, tied by equali
 the same minimisers, and multipliers that map back exactly (boxes: (lam_ub - lam_lb)/a,
 general rows: lam_ug - lam_lg, transition rows: y_E = -M^{-T} pi_new). `qp_residuals`
 measures a solution on the sparse QP itself; the tests compare with OSQP and ProxSuite.
+
+A solve counts as solved only when those residuals are within ``max(eps_abs,
+hpipm_eq_width)`` (1e-6 for `SparseQpSettings.exact`). Any other outcome (HPIPM's
+MIN_STEP stall, its iteration cap, residuals above that) hands the same sparse QP to a
+second exact solver, ``hpipm_fallback`` (OSQP polished, or ProxSuite: methods without an
+interior to lose on degenerate rows; `SparseQpSettings.fallback_of`), whose answer must
+pass the same residual check; ``info["fallback"]`` names it, ``fallbacks`` /
+``fallbacks_solved`` count it, and the result's ``solver`` reads "hpipm+osqp". A QP both
+fail stays a failure (status).
+Measured on CF-MPFC rollouts replayed off their own plans: HPIPM stalls (stationarity
+residual ~1..1e8) on QPs ProxSuite solves, and on QPs that are infeasible (ProxSuite and
+OSQP agree, an L1 phase-one LP finds 1e-4..2e-3 of violation); widening the band 10x
+made some of those "solve" with a primal residual of 1e-5, so that retry is gone.
 
 :class:`HpipmQp` has the `FixedPatternQp` interface (``update``, ``solve -> QpResult``),
 so `SqpSolver` and algorithm 3 (`AdmmSqpSolver`) use it unchanged. The C glue
@@ -141,8 +153,8 @@ class _Opts(ctypes.Structure):
 
 
 MODES = {"speed_abs": 0, "speed": 1, "balance": 2, "robust": 3}
+STATUS_NAMES = {0: "success", 1: "max_iter", 2: "min_step", 3: "nan_sol", 4: "inconsistent_eq"}
 RIC_ALG = 0   # classical Riccati: carried copies and hard rows leave P only semidefinite
-RETRIES = 1   # a stalled solve (MIN_STEP) is repeated once with 10x the equality width
 
 
 def _ints(a):
@@ -436,7 +448,9 @@ class HpipmQp:
         self.d = np.ones(self.n)
         self.rs = np.ones(self.m)
         self._dirty = {"P": True, "A": True, "b": True}
-        self._widen = 1.0
+        self._second = None              # the fallback solver, set up on first use
+        self.fallbacks = self.fallbacks_solved = 0
+        self.info = {}
         self._setup_s = time.perf_counter() - t0
 
     def __del__(self):
@@ -511,7 +525,7 @@ class HpipmQp:
         Ax = self._As
         l, u = self._l, self._u
         lo_open, hi_open = l <= -BIG, u >= BIG
-        w = self.settings.hpipm_eq_width * self._widen
+        w = self.settings.hpipm_eq_width
         if w > 0:   # general equalities get a sliver of interior (module docstring)
             eq = (u - l <= 1e-12) & ~lo_open
             eq[mp.box_rows] = False
@@ -570,13 +584,27 @@ class HpipmQp:
         self._dirty.update(P=False, A=False, b=False)
 
     # -- solve ------------------------------------------------------------------------
+    @property
+    def residual_tol(self) -> float:
+        """Residuals a solution must meet on the sparse QP to count as solved."""
+        s = self.settings
+        return max(s.eps_abs, s.hpipm_eq_width)
+
+    def residuals(self, x, y) -> tuple[float, float]:
+        """(primal, dual) of (x, y) on the current sparse QP (`qp_residuals`)."""
+        P = sp.csc_matrix((self._Pu, self.P.indices, self.P.indptr), shape=self.P.shape)
+        A = sp.csc_matrix((self._Au, self.A.indices, self.A.indptr), shape=self.A.shape)
+        return qp_residuals(P, self._qu, A, self._l, self._u, x, y)
+
     def solve(self, y0: np.ndarray | None = None) -> QpResult:
-        """Solve the current data (``y0`` is ignored: an interior point starts afresh)."""
+        """Solve the current data (``y0`` is ignored: an interior point starts afresh);
+        a solve HPIPM does not finish to ``residual_tol`` goes to the fallback solver."""
         t0 = time.perf_counter()
         s = self.settings
         try:
             self._pack()
         except ValueError as exc:
+            self.info = {"error": str(exc), "fallback": None}
             return QpResult(QpStatus.NUMERICAL_ERROR, None, None, np.nan, 0,
                             {"setup": self._setup_s, "solve": time.perf_counter() - t0,
                              "error": str(exc)}, "hpipm")
@@ -586,32 +614,71 @@ class HpipmQp:
         o.tol_stat = o.tol_eq = o.tol_ineq = o.tol_comp = s.eps_abs
         o.mu0, o.reg_prim = s.hpipm_mu0, 0.0
         t1, c1 = time.perf_counter(), time.process_time()
-        iters = 0
-        for retry in range(RETRIES + 1):
-            code = self._lib.cfm_ocp_solve(self._h, ctypes.byref(self._data),
-                                           ctypes.byref(self._opts), ctypes.byref(self._out))
-            iters += int(self._out.iter)
-            if code != 2 or retry == RETRIES or s.hpipm_eq_width == 0:
-                break
-            self._widen *= 10.0            # stalled (MIN_STEP): more interior, once more
-            self._dirty["b"] = True
-            self._pack()
-        width = s.hpipm_eq_width * self._widen
-        self._widen = 1.0
+        code = self._lib.cfm_ocp_solve(self._h, ctypes.byref(self._data),
+                                       ctypes.byref(self._opts), ctypes.byref(self._out))
+        iters = int(self._out.iter)
         t2, c2 = time.perf_counter(), time.process_time()
         x, y = self._recover()
         status = {0: QpStatus.SOLVED, 1: QpStatus.MAX_ITER}.get(code, QpStatus.NUMERICAL_ERROR)
+        res = (np.inf, np.inf)
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
             status = QpStatus.NUMERICAL_ERROR
-        # an interior point stopped early is no usable inexact step (unlike ADMM's): only
-        # a solved QP returns x and y, anything else is a failed QP for the SQP
+        elif status is QpStatus.SOLVED:
+            res = self.residuals(x, y)
+            if not max(res) <= self.residual_tol:
+                status = QpStatus.NUMERICAL_ERROR         # not finished to tolerance
+        self.info = {"hpipm_status": code, "hpipm_status_name": STATUS_NAMES.get(code, str(code)),
+                     "hpipm_res": tuple(self._out.res), "pack": t1 - t0, "ipm": t2 - t1,
+                     "ipm_cpu": c2 - c1, "recover": time.perf_counter() - t2,
+                     "eq_width": s.hpipm_eq_width, "residuals": res, "fallback": None}
+        timings = {"setup": self._setup_s}
+        solver = "hpipm"
+        if status is not QpStatus.SOLVED and s.hpipm_fallback != "none" and self._fallback_ok():
+            # an interior point stopped early is no usable inexact step (unlike ADMM's):
+            # the same sparse QP goes to the second solver, checked in the same way
+            t3 = time.perf_counter()
+            status, x, y, it2, res = self._fallback()
+            iters += it2
+            timings["fallback"] = time.perf_counter() - t3
+            solver = f"hpipm+{s.hpipm_fallback}"
+            self.info.update(fallback=s.hpipm_fallback, fallback_status=status.value,
+                             residuals=res)
         ok = status is QpStatus.SOLVED
-        self.info = {"hpipm_status": code, "hpipm_res": tuple(self._out.res), "pack": t1 - t0,
-                     "ipm": t2 - t1, "ipm_cpu": c2 - c1, "recover": time.perf_counter() - t2,
-                     "retries": retry,
-                     "eq_width": width}
+        timings["solve"] = time.perf_counter() - t0
         return QpResult(status, x if ok else None, y if ok else None, np.nan, iters,
-                        {"setup": self._setup_s, "solve": time.perf_counter() - t0}, "hpipm")
+                        timings, solver)
+
+    def _fallback_ok(self) -> bool:
+        """Only finite data with l <= u goes to the fallback (anything else fails in it too)."""
+        return bool(np.all(np.isfinite(self._Pu)) and np.all(np.isfinite(self._qu))
+                    and np.all(np.isfinite(self._Au)) and not np.any(np.isnan(self._l))
+                    and not np.any(np.isnan(self._u)) and not np.any(self._l > self._u))
+
+    def _fallback(self):
+        """(status, x, y, iterations, residuals) of the fallback solver on the sparse QP;
+        SOLVED only when the residuals are within ``residual_tol``. Never raises."""
+        from cfmpfc.sqp.sparse_qp import FixedPatternQp, SparseQpSettings
+        self.fallbacks += 1
+        try:
+            if self._second is None:
+                P = sp.csc_matrix((self._Pu, self.P.indices, self.P.indptr), shape=self.P.shape)
+                A = sp.csc_matrix((self._Au, self.A.indices, self.A.indptr), shape=self.A.shape)
+                st = SparseQpSettings.fallback_of(self.settings)
+                self._second = FixedPatternQp(P, self._qu, A, self._l, self._u, st)
+            else:
+                self._second.update(Px=self._Pu, q=self._qu, Ax=self._Au, l=self._l, u=self._u)
+            r = self._second.solve()
+        except Exception:  # noqa: BLE001 - a status, never an exception
+            self._second = None
+            return QpStatus.NUMERICAL_ERROR, None, None, 0, (np.inf, np.inf)
+        if r.x is None or r.y is None:
+            return r.status, None, None, r.iterations, (np.inf, np.inf)
+        res = self.residuals(r.x, r.y)
+        if r.status is not QpStatus.SOLVED or not max(res) <= self.residual_tol:
+            st = r.status if r.status is not QpStatus.SOLVED else QpStatus.NUMERICAL_ERROR
+            return st, None, None, r.iterations, res
+        self.fallbacks_solved += 1
+        return QpStatus.SOLVED, r.x, r.y, r.iterations, res
 
     def _recover(self):
         mp, B = self.map, self.buf
@@ -632,4 +699,5 @@ class HpipmQp:
         return x, y * self.rs
 
 
-__all__ = ["StageStructure", "HpipmQp", "OcpMap", "qp_residuals", "hpipm_paths", "MODES"]
+__all__ = ["StageStructure", "HpipmQp", "OcpMap", "qp_residuals", "hpipm_paths", "MODES",
+           "STATUS_NAMES"]

@@ -63,6 +63,8 @@ class SparseQpSettings:
     hpipm_mu0: float = 0.0            # HPIPM's initial barrier parameter (0: its default)
     hpipm_eq_width: float = 1e-6      # HPIPM: general equality rows as |a'x - b| <= width
                                       # (cfmpfc.sqp.ocp_qp: the interior point needs one)
+    hpipm_fallback: str = "osqp"      # HPIPM: the second solver of a QP it does not
+                                      # finish (cfmpfc.sqp.ocp_qp): osqp, proxsuite or none
     verbose: bool = False
 
     def __post_init__(self):
@@ -71,6 +73,9 @@ class SparseQpSettings:
         if self.hpipm_mode not in ("speed_abs", "speed", "balance", "robust"):
             raise ValueError("SparseQpSettings.hpipm_mode: expected speed_abs, speed, balance or "
                              f"robust, got {self.hpipm_mode!r}")
+        if self.hpipm_fallback not in ("proxsuite", "osqp", "none"):
+            raise ValueError("SparseQpSettings.hpipm_fallback: expected proxsuite, osqp or none, "
+                             f"got {self.hpipm_fallback!r}")
         if not (isinstance(self.hpipm_mu0, (int, float)) and np.isfinite(self.hpipm_mu0)
                 and self.hpipm_mu0 >= 0):
             raise ValueError(f"SparseQpSettings.hpipm_mu0: expected >= 0, got {self.hpipm_mu0!r}")
@@ -115,6 +120,23 @@ class SparseQpSettings:
         base = dict(backend="hpipm", eps_abs=1e-7, eps_rel=0.0, max_iter=50)
         base.update(kw)
         return cls(**base)
+
+    @classmethod
+    def fallback_of(cls, hpipm: "SparseQpSettings") -> "SparseQpSettings":
+        """The second solver of an HPIPM QP (``hpipm.hpipm_fallback``), held to a tenth of
+        the residual HPIPM's answers must meet (`cfmpfc.sqp.ocp_qp.HpipmQp.residual_tol`),
+        with the same column scaling and no warm start (the QPs it gets are unrelated).
+        Measured on the CF-MPFC QPs HPIPM stalls on: OSQP (polished) solves the feasible
+        ones in 400-700 iterations; ProxSuite in 20-30, each ~5x dearer, and only with
+        infeasibility tolerances of 1e-6 (at its default 1e-4 it calls a feasible,
+        degenerate one infeasible). The caps bound the time spent on infeasible QPs."""
+        tol = 0.1 * max(hpipm.eps_abs, hpipm.hpipm_eq_width)
+        kw = dict(eps_abs=tol, eps_rel=0.0, column_scaling=hpipm.column_scaling,
+                  scaling_floor=hpipm.scaling_floor, warm_start=False)
+        if hpipm.hpipm_fallback == "osqp":
+            return cls.accurate(max_iter=4000, **kw)
+        return cls.accurate(backend="proxsuite", max_iter=200, eps_prim_inf=1e-6,
+                            eps_dual_inf=1e-6, **kw)
 
     @classmethod
     def accurate(cls, **kw) -> "SparseQpSettings":
@@ -243,7 +265,11 @@ class FixedPatternQp:
         self._qp = proxsuite.proxqp.sparse.QP(self.n, 0, self.m)
         st = self._qp.settings
         st.eps_abs, st.eps_rel, st.max_iter, st.verbose = s.eps_abs, s.eps_rel, s.max_iter, s.verbose
-        st.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        st.eps_primal_inf, st.eps_dual_inf = s.eps_prim_inf, s.eps_dual_inf
+        # warm_start False: every solve from scratch (the HPIPM fallback: its QPs are unrelated,
+        # and a start from an infeasible QP's result has been seen to hang ProxSuite)
+        G = proxsuite.proxqp.InitialGuess
+        st.initial_guess = G.WARM_START_WITH_PREVIOUS_RESULT if s.warm_start else G.NO_INITIAL_GUESS
         self._qp.init(self._full, self.d * self._qu, None, None, self.A,
                       np.clip(l, -1e20, 1e20), np.clip(u, -1e20, 1e20))
         O = proxsuite.proxqp.QPSolverOutput

@@ -15,8 +15,10 @@ rollout records the states, the others replay them. Per tick also: the worst pri
 dual residual of its QPs on the sparse QP itself, the membership violation of the
 polished footsteps before any correction, and the exact correction that would move them
 into their footholds (`AdmmStep.correction`: the post-hoc clip the OSQP path needs).
-Each scene is rolled out ``--repeats`` times (identical work): the tables give every
-tick's fastest repeat and the distribution of every raw run (mean, std, p99, max).
+With HPIPM, the QPs it hands to its fallback solver (`cfmpfc.sqp.ocp_qp`) are counted
+(``fallback_qps``, ``fallback_solved``, measured ticks). Each scene is rolled out
+``--repeats`` times (identical work): the tables give every tick's fastest repeat and the
+distribution of every raw run (mean, std, p99, max).
 ``--json PATH`` writes ``{"scenarios": {name: {...}}, "by_backend": {backend: {name:
 {...}}}}`` with each timing ``{"mean", "std", "p99", "max", "min"}`` and ``"raw"`` beside.
 """
@@ -54,12 +56,20 @@ def profile_scene(name, cassie, ticks, warmup, seed, wb_functions=None, cf_funct
     nlp = CascadedNlp(cassie, terrain, None, wb_functions, cf_functions)
     ctl = CfMpfc(nlp, CfmpfcSettings(backend=backend, c_library=c_library))
     qp_rec = QpRecorder(ctl.solver)
-    ctl.solver.on_qp = qp_rec
+    fallback = [0, 0]                     # QPs of the tick HPIPM handed to its fallback, solved
+
+    def on_qp(Px, q, Ax, l, u, res):
+        qp_rec(Px, q, Ax, l, u, res)
+        if res.solver.startswith("hpipm+"):
+            fallback[0] += 1
+            fallback[1] += res.x is not None
+    ctl.solver.on_qp = on_qp
     q = cassie.nominal_configuration(stance_width=0.2, pelvis_height=0.95)
     q[0] += x0
     v = np.zeros(cassie.nv)
     rec = {k: [] for k in KEYS + ("polished", "correction_mm", "violation_mm", "primal",
-                                  "dual", "qp_iterations", "sqp_violation")}
+                                  "dual", "qp_iterations", "sqp_violation", "fallback_qps",
+                                  "fallback_solved")}
     statuses, seen, t, dt = [], [], 0.0, 0.05
     for i in range(warmup + ticks):
         if states is not None:
@@ -69,6 +79,7 @@ def profile_scene(name, cassie, ticks, warmup, seed, wb_functions=None, cf_funct
         seen.append((t, q.copy(), v.copy()))
         tick = ctl.step(t, q, v, terrain.footholds)
         pr, du = qp_rec.take()
+        fb, fallback[:] = tuple(fallback), (0, 0)
         statuses.append(tick.status)
         if i >= warmup and tick.sqp is not None:
             for k in KEYS:
@@ -82,6 +93,8 @@ def profile_scene(name, cassie, ticks, warmup, seed, wb_functions=None, cf_funct
             rec["dual"].append(du)
             rec["qp_iterations"].append(sum(admm.qp_iterations) if admm is not None else np.nan)
             rec["sqp_violation"].append(tick.sqp.violation)
+            rec["fallback_qps"].append(fb[0])
+            rec["fallback_solved"].append(fb[1])
         t += dt
         if states is None:
             if ctl.plan is None:
@@ -167,6 +180,8 @@ def main(args: argparse.Namespace) -> int:
             row["share_qp_residual_above_1e-6"] = float(np.mean(np.maximum(rec["primal"], rec["dual"])
                                                                 > 1e-6)) if len(pol) else None
             row["statuses"] = {s: statuses.count(s) for s in sorted(set(statuses))}
+            row["fallback_qps"] = int(np.sum(rec["fallback_qps"]))
+            row["fallback_solved"] = int(np.sum(rec["fallback_solved"]))
             payload["by_backend"][backend][name] = row
             payload["scenarios"].setdefault(name, row)
             payload["statuses"].setdefault(name, row["statuses"])
@@ -175,6 +190,9 @@ def main(args: argparse.Namespace) -> int:
             resid = ("QP residuals n/a (the QPs stay inside C)" if backend == "c" else
                      f"QP residuals primal max {pr['max'] or 0:.1e}, dual max {du['max'] or 0:.1e} "
                      f"({100 * (row['share_qp_residual_above_1e-6'] or 0):.0f}% of ticks above 1e-6)")
+            if backend == "hpipm":
+                resid += (f"; fallback solver on {row['fallback_qps']} QPs, "
+                          f"{row['fallback_solved']} solved")
             print(f"{name:12s} {backend:7s} ticks ok {ok}/{len(statuses)}; QP iterations per tick "
                   f"mean {it['mean'] or 0:.1f}; {resid}; polish on {100 * np.mean(pol):.0f}%; footsteps outside "
                   f"their footholds after the polish by mean {vb['mean'] or 0:.3f}, max "
