@@ -129,12 +129,14 @@ class SparseQpSettings:
         Measured on the CF-MPFC QPs HPIPM stalls on: OSQP (polished) solves the feasible
         ones in 400-700 iterations; ProxSuite in 20-30, each ~5x dearer, and only with
         infeasibility tolerances of 1e-6 (at its default 1e-4 it calls a feasible,
-        degenerate one infeasible). The caps bound the time spent on infeasible QPs."""
+        degenerate one infeasible). The caps bound the time spent on infeasible QPs (the
+        touchdown QPs of a measured state, which no solver solves: 1000 OSQP iterations,
+        about 60 ms, against 250 ms for 4000)."""
         tol = 0.1 * max(hpipm.eps_abs, hpipm.hpipm_eq_width)
         kw = dict(eps_abs=tol, eps_rel=0.0, column_scaling=hpipm.column_scaling,
                   scaling_floor=hpipm.scaling_floor, warm_start=False)
         if hpipm.hpipm_fallback == "osqp":
-            return cls.accurate(max_iter=4000, **kw)
+            return cls.accurate(max_iter=1000, **kw)
         return cls.accurate(backend="proxsuite", max_iter=200, eps_prim_inf=1e-6,
                             eps_dual_inf=1e-6, **kw)
 
