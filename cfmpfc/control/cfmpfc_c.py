@@ -12,7 +12,9 @@ and state, and turns its plan back into the Python objects (`CfmpfcTick`,
 Libraries: ``CfmpfcSettings(c_library=...)`` names a built ``libcfmpfc_solver.so`` or a
 package directory; a directory (by default the committed package) is compiled once
 through the code cache (`cfmpfc.sqp.codegen.build_c_library`). The embedded OSQP
-workspace is static data of a library, so a second live solver gets a private copy of it.
+workspace is static data of a library, and a solver leaves its state there (warm start,
+OSQP's scaling) even once freed: every solver after the first of a library in a process
+gets a private copy of it, so that each starts as the first did.
 Also here: the ``ticks.txt`` format of the package's example (:func:`write_ticks`,
 :func:`read_ticks`).
 """
@@ -116,6 +118,9 @@ def _ptr(a, kind=_PD):
     return a.ctypes.data_as(kind)
 
 
+_USED_LIBRARIES: set = set()      # libraries a solver of this process has started from
+
+
 class CSolver:
     """One ``cfm_solver`` of a loaded library (cfm_solver.h), with Python checks and errors."""
 
@@ -123,7 +128,9 @@ class CSolver:
                  max_boxes: int = 256):
         self.path = library_path(library)
         self._copy = None
-        self.lib = _declare(ctypes.CDLL(str(self.path)))
+        fresh = str(self.path) not in _USED_LIBRARIES
+        _USED_LIBRARIES.add(str(self.path))
+        self.lib = _declare(ctypes.CDLL(str(self.path) if fresh else self._private_copy()))
         self.version = self.lib.cfm_version()
         self.layout_hash = self.lib.cfm_layout_hash().decode()
         sizes = (_I * 11)()
@@ -135,12 +142,8 @@ class CSolver:
         err, msg = _I(0), ctypes.create_string_buffer(512)
         key = layout_hash.encode() if layout_hash is not None else None
         handle = self.lib.cfm_create(VERSION, key, ctypes.byref(cfg), ctypes.byref(err), msg, 512)
-        if not handle and err.value == 4:          # busy: a private copy of the library
-            fd, copy = tempfile.mkstemp(suffix=".so", prefix="cfmpfc_solver_")
-            os.close(fd)
-            shutil.copyfile(self.path, copy)
-            self._copy = copy
-            self.lib = _declare(ctypes.CDLL(copy))
+        if not handle and err.value == 4:          # busy (loaded elsewhere): a private copy
+            self.lib = _declare(ctypes.CDLL(self._private_copy()))
             handle = self.lib.cfm_create(VERSION, key, ctypes.byref(cfg), ctypes.byref(err), msg, 512)
         if not handle:
             text = msg.value.decode()
@@ -149,6 +152,16 @@ class CSolver:
             raise RuntimeError(f"C solver {self.path}: error {err.value} ({ERRORS.get(err.value)}): {text}")
         self.handle = handle
         self.info = CfmInfo()
+
+    def _private_copy(self) -> str:
+        """A copy of the library file (fresh static data), removed by :meth:`close`."""
+        if self._copy:
+            os.unlink(self._copy)
+        fd, copy = tempfile.mkstemp(suffix=".so", prefix="cfmpfc_solver_")
+        os.close(fd)
+        shutil.copyfile(self.path, copy)
+        self._copy = copy
+        return copy
 
     # -- lifetime -----------------------------------------------------------------------
     def close(self) -> None:

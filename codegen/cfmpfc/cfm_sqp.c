@@ -111,6 +111,14 @@ static int qp_update(cfm_solver *s, const double *Px, const double *q, const dou
   return 0;
 }
 
+/* A new solver starts OSQP from zero, as a new FixedPatternQp does: the workspace is static
+   data of the library, and a solver freed before leaves its last iterate in it */
+void cfm_qp_cold_start(cfm_solver *s) {
+  for (int j = 0; j < CFM_N_STEP; ++j) s->xq[j] = 0.0;
+  for (int i = 0; i < CFM_N_CON; ++i) s->yq[i] = 0.0;
+  osqp_warm_start(&cfmosqp_solver, s->xq, s->yq);
+}
+
 /* FixedPatternQp.solve: y0 (not NULL) replaces the dual warm start, x starts at 0 */
 static qp_result qp_solve(cfm_solver *s, const double *y0) {
   OSQPSolver *o = &cfmosqp_solver;

@@ -127,6 +127,7 @@ cfm_solver *cfm_create(int version, const char *layout_hash, const cfm_config *c
   s->vel[0] = CFM_VX;
   s->vel[1] = CFM_VY;
   cfm_membership_init(s);
+  cfm_qp_cold_start(s);
   report(error, message, message_size, CFM_OK, "");
   snprintf(s->message, sizeof(s->message), "created");
   return s;

@@ -97,6 +97,7 @@ void cfm_projection_pack(cfm_solver *s);
 int cfm_project(cfm_solver *s, const double *points, double *out, int *idx);
 void cfm_restrict(cfm_solver *s, const int *regions);
 void cfm_membership_init(cfm_solver *s);
+void cfm_qp_cold_start(cfm_solver *s);
 double cfm_foothold_violation(const cfm_foothold *f, const double *p);
 int cfm_foothold_project(const cfm_foothold *f, const double *WtW, const double *q, double *out);
 void cfm_height_under(const cfm_solver *s, const double *p, int n, double *out);
