@@ -260,12 +260,6 @@ class CascadedNlp(FootholdRestriction):
             if n != self._td_step[j]:
                 raise ValueError(f"touchdown of footstep {n} at knot {j + 1}: the structure "
                                  f"expects footstep {self._td_step[j]} there")
-            if j == 0:
-                # a foot landing at knot 1 has its pose fixed by the measured state (the
-                # collocation from knot 0 and the no-slip rows at knot 1): its touchdown rows
-                # would be constraints on data alone, infeasible by 1e-5..2e-3 (HPIPM, OSQP
-                # and ProxSuite agree); they stay off for this tick, p_1 is free of the foot
-                continue
             rows = TD_ROWS * j + 4 * f + np.arange(4)
             self._td_lo[rows] = self._td_hi[rows] = 0.0
             self._td_n[rows] = n

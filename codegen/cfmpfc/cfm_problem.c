@@ -306,7 +306,6 @@ int cfm_update(cfm_solver *s, double t, const double *q0, const double *v0, cons
     if (n != cfm_td_step[j])
       return CFM_FAIL(s, -1, "touchdown of footstep %d at knot %d: the structure expects footstep %d there",
                       n, j + 1, cfm_td_step[j]);
-    if (j == 0) continue;  /* landing at knot 1: the pose is the measured state's (CascadedNlp.update) */
     for (int i = 0; i < 4; ++i) {
       int r = CFM_TD_ROWS * j + 4 * tdf[e] + i;
       s->td_lo[r] = s->td_hi[r] = 0.0; s->td_n[r] = n; s->td_pC[r] = -1.0;
