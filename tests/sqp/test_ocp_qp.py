@@ -187,4 +187,4 @@ def test_algorithm_3_on_hpipm_keeps_footsteps_in_their_stones(cassie, cascaded_q
         assert tick.footsteps_inside
         t += 0.05
         q, v = plan_state_at(ctl.plan, cassie.model, t)
-    assert max(rec.dual) <= 1e-6 and max(rec.primal) <= 1e-5
+    assert max(rec.dual) <= 1e-6 and max(rec.primal) <= 1e-6  # HpipmQp checks it
