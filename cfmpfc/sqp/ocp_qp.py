@@ -590,10 +590,14 @@ class HpipmQp:
         s = self.settings
         return max(s.eps_abs, s.hpipm_eq_width)
 
+    def _current(self) -> tuple[sp.csc_matrix, sp.csc_matrix]:
+        """(P upper, A) of the current data, unscaled, on the fixed patterns."""
+        return (sp.csc_matrix((self._Pu, self.P.indices, self.P.indptr), shape=self.P.shape),
+                sp.csc_matrix((self._Au, self.A.indices, self.A.indptr), shape=self.A.shape))
+
     def residuals(self, x, y) -> tuple[float, float]:
         """(primal, dual) of (x, y) on the current sparse QP (`qp_residuals`)."""
-        P = sp.csc_matrix((self._Pu, self.P.indices, self.P.indptr), shape=self.P.shape)
-        A = sp.csc_matrix((self._Au, self.A.indices, self.A.indptr), shape=self.A.shape)
+        P, A = self._current()
         return qp_residuals(P, self._qu, A, self._l, self._u, x, y)
 
     def solve(self, y0: np.ndarray | None = None) -> QpResult:
@@ -661,8 +665,7 @@ class HpipmQp:
         self.fallbacks += 1
         try:
             if self._second is None:
-                P = sp.csc_matrix((self._Pu, self.P.indices, self.P.indptr), shape=self.P.shape)
-                A = sp.csc_matrix((self._Au, self.A.indices, self.A.indptr), shape=self.A.shape)
+                P, A = self._current()
                 st = SparseQpSettings.fallback_of(self.settings)
                 self._second = FixedPatternQp(P, self._qu, A, self._l, self._u, st)
             else:
