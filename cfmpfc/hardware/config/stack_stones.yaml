@@ -12,7 +12,7 @@ processes:
     robot_port: 25000
     local_port: 25001
     ground_truth_port: 25002    # robot-sim's side channel; remove on a robot
-    watchdog_timeout: 0.5       # s (wall): lockstep simulation on a loaded machine
+    watchdog_timeout: 3.0       # s (wall): lockstep robot-sim on a loaded machine (0.5 s fired under load); a robot keeps 0.05
     velocity_limit_scale: 1.5   # x the motors' no-load joint speeds
   estimator:
     mode: ground_truth          # the pelvis from robot-sim's side channel, joints from packets
