@@ -11,8 +11,8 @@ cannot drift apart. The generator writes them as static C arrays; the ctypes bin
 library refuses to run for another one.
 
 The hash covers the layout (sizes and every index array) and the constants rounded to
-10 significant digits, so machine-level noise in IK poses or matrix exponentials does not
-change it while any change of the problem does. The walking velocity is a per-tick input
+6 significant digits, so machine-level noise in IK poses, nominal forces or matrix
+exponentials does not change it while any change of the problem does. The walking velocity is a per-tick input
 (its default is exported, not hashed).
 """
 from __future__ import annotations
@@ -187,11 +187,14 @@ def osqp_settings(settings) -> dict:
 
 
 def _rounded(x: float) -> str:
-    return f"{float(x) + 0.0:.10g}"          # + 0.0: -0.0 and 0.0 alike
+    """6 significant digits: constants from iterative solves (nominal forces, posture)
+    differ between CPUs in the 13th digit, and at 10 digits that flipped the hash of the
+    same problem on another machine; a changed setting moves them far more."""
+    return f"{float(x) + 0.0:.6g}"           # + 0.0: -0.0 and 0.0 alike
 
 
 def layout_hash(data: SolverData) -> str:
-    """sha256 (24 hex digits) of sizes, index arrays and constants rounded to 10 digits."""
+    """sha256 (24 hex digits) of sizes, index arrays and constants rounded to 6 digits."""
     h = hashlib.sha256()
     for name in sorted(data.ints):
         h.update(f"{name}={data.ints[name]};".encode())

@@ -5,7 +5,7 @@
 
 #include "cfmpfc_cassie.h"
 
-#define CFM_LAYOUT_HASH "68bc0a0a424eb65044196d1e"
+#define CFM_LAYOUT_HASH "8d9f7ba37a0568353dd32423"
 #define CFM_VERSION 1
 #define CFM_K 16
 #define CFM_NT 3

@@ -75,5 +75,10 @@ def test_committed_package_is_not_stale(solver_package, assert_text_close):
             "example.c", "example_functions.c"} <= set(names)
     assert package_files(COMMITTED) == names, "regenerate with `cfmpfc codegen cfmpfc --solver`"
     for name in names:
+        # ticks.txt is a rollout of the iteration-capped RTI itself (20 ticks on stones):
+        # the same code on another CPU drifts to 1.7e-4 in its velocities (measured between
+        # the machine that committed it and an AMD EPYC one); every other file stays at 1e-7
+        atol = 1e-3 if name == "ticks.txt" else 1e-9
         assert_text_close((solver_package / name).read_text(), (COMMITTED / name).read_text(),
-                          f"codegen/cfmpfc/{name} is stale: regenerate with `cfmpfc codegen cfmpfc --solver`")
+                          f"codegen/cfmpfc/{name} is stale: regenerate with `cfmpfc codegen cfmpfc --solver`",
+                          atol=atol)
