@@ -83,6 +83,7 @@ class PerceivedFrame:
     query: ElevationMapDistance | None
     status: str
     cpu_s: float
+    delay_s: float = 0.0       # after capture, when it may take effect (compute + extra)
 
 
 class Perceived:
@@ -129,7 +130,7 @@ class Perceived:
         self._next_sample = 0.0
         self.frames: list[dict] = []
         self.snapshots: list[dict] = []
-        self.deliveries: list[tuple[float, float]] = []     # (t_capture, t_in_force)
+        self.deliveries: list[tuple[float, float, float]] = []  # (t_capture, t_in_force, delay)
         self._in_force_id = None
         self.counts = {"frame": Counter(), "estimate": Counter(), "events": Counter(),
                        "faults": Counter(), "errors": Counter()}
@@ -141,6 +142,8 @@ class Perceived:
         if s.footholds == "perception":         # the standing robot's first frame, there
             self._frame(sim.time)               # before it starts (it waited for it)
             self._first = self._last_frame
+            if self._first is not None:
+                self._first.delay_s = 0.0           # in force at once
 
     def observe(self, t: float, sim) -> None:
         """After every plant step: the estimator, the camera when a frame is due."""
@@ -199,7 +202,7 @@ class Perceived:
             else:
                 if id(frame) != self._in_force_id:
                     self._in_force_id = id(frame)
-                    self.deliveries.append((frame.t_capture, t))
+                    self.deliveries.append((frame.t_capture, t, frame.delay_s))
                 footholds, terrain = frame.footholds, frame.query
                 stale = t - self._last_good_frame > s.stale_s
                 extras["perception_status"] = "footholds_stale" if stale else frame.status
@@ -277,9 +280,9 @@ class Perceived:
         self._log_frame(t, frame, fraction, result.timings, changed, flying)
         self._snapshot(t, frame, result)
         self._last_frame = frame
-        delay = {"measured": cpu + s.extra_latency_s, "fixed": s.extra_latency_s,
-                 "none": 0.0}[s.latency]
-        self.schedule.submit(t, frame, delay)
+        frame.delay_s = {"measured": cpu + s.extra_latency_s, "fixed": s.extra_latency_s,
+                         "none": 0.0}[s.latency]
+        self.schedule.submit(t, frame, frame.delay_s)
 
     def _seed_map(self, q) -> None:
         """Cells within ``seed_radius`` of the feet take their height (the robot stands there)."""
@@ -348,8 +351,11 @@ class Perceived:
             out["frames"] = len(self.frames)
             out["footholds_per_frame"] = _stats([f["footholds"] for f in frames], 1.0)
         if self.deliveries:
-            lat = [b - a for a, b in self.deliveries]
+            lat = [b - a for a, b, _ in self.deliveries]
             out["delivery_latency_ms"] = _stats(lat, 1e3)
+            # per frame, how much later than its own delay it took effect (>= 0: the wait
+            # for the controller's next measurement; < 0 would be a frame used too early)
+            out["delivery_wait_ms"] = _stats([b - a - d for a, b, d in self.deliveries], 1e3)
         if self._estimate_cost:
             out["estimator_us"] = _stats(self._estimate_cost, 1e6)
             out["estimator_rate_hz"] = 1.0 / (s.estimator_every * self.sim.timestep)
@@ -415,7 +421,7 @@ def _changed_cells(before, after, jump: float = 0.05) -> int:
 def _stats(x, scale: float) -> dict:
     x = np.asarray(x, float) * scale
     return {"median": float(np.median(x)), "p99": float(np.percentile(x, 99)),
-            "max": float(x.max()), "count": int(len(x))}
+            "min": float(x.min()), "max": float(x.max()), "count": int(len(x))}
 
 
 __all__ = ["FOOTHOLD_SOURCES", "Perceived", "PerceivedFrame", "PerceivedSettings",

@@ -46,7 +46,7 @@ def test_footholds_take_effect_after_the_measured_perception_time():
     assert record.meta["reason"] == "duration"
     cpu = np.array([f["cpu_s"] for f in source.frames])
     assert np.allclose(cpu, 0.02)                     # one clock step per perception cycle
-    delays = np.array([b - a for a, b in source.deliveries])
+    delays = np.array([b - a for a, b, _ in source.deliveries])
     assert delays[0] == 0.0      # the frame taken at reset: the robot waited for it
     delays = delays[1:]
     assert len(delays) >= 8
@@ -58,7 +58,7 @@ def test_footholds_take_effect_after_the_measured_perception_time():
     s_now = PerceivedSettings(controller_state="ground_truth", perception_state="ground_truth",
                               latency="none")
     source, _, _ = stand(flat(), s_now, 0.2, clock=StepClock(0.02))
-    delays = np.array([b - a for a, b in source.deliveries])[1:]
+    delays = np.array([b - a for a, b, _ in source.deliveries])[1:]
     assert np.all(delays <= tick + 1e-9)
 
 

@@ -20,7 +20,10 @@ def test_sim_mpfc_with_perception_and_estimation(tmp_path):
     assert src["footholds"] == "perception" and src["controller_state"] == "estimated"
     assert src["frames"] == 18                                   # 30 Hz for 0.6 s
     assert 0 < src["perception_cpu_ms"]["median"] < 1e3
-    assert src["delivery_latency_ms"]["median"] >= src["perception_cpu_ms"]["median"] - 1e-6
+    # each frame takes effect no earlier than its measured compute time after capture, and
+    # within one controller period (1 ms) of it (medians of all frames vs delivered ones
+    # need not order: the last frame may not be delivered before the run ends)
+    assert -1e-6 <= src["delivery_wait_ms"]["min"] and src["delivery_wait_ms"]["max"] <= 1.0 + 1e-6
     assert src["estimator_rate_hz"] == 2000 and src["estimator_us"]["count"] == 1200
     assert src["estimation"]["velocity_error_max"] < 0.1
     paths = embedded_paths((tmp_path / "sim_mpfc_obstacle.html").read_text())
