@@ -99,8 +99,8 @@ class WalkingSettings:
     before it has risen: 40 cm stairs, 0/4 speeds up without it), the tarsus
     ``roomy_shank_clearance`` more from one behind, and a tread just climbed holds the
     heel too (not balanced on the nosing). ``max_swing_rise``:
-    footholds more than this above or below the next swing foot are left out of MPFC's
-    set (no stepping over a stair tread).
+    footholds more than this above or below the next swing foot, or the stance foot, are
+    left out of MPFC's set (no stepping over a stair tread, no feet two treads apart).
 
     Departures from the thesis, in one place (each explained where it lives): OSC
     gains are table B.3's; the OSC adds collocated knee-spring damping and joint-limit
@@ -134,8 +134,8 @@ class WalkingSettings:
     foothold_margin: float = 0.04          # margin the foothold source already left (see below)
     sole_clearance: float = 0.01           # ... the clearance kept from a riser
     sole_overhang: float = 0.07            # ... and how far the sole may pass an open edge
-    shank_clearance: float = 0.06          # ... and more from a riser behind (stepping down)
-    landing_margin: float = 0.02           # ... and the sole's mid-point before a step down
+    shank_clearance: float = 0.08          # ... and more from a riser behind (stepping down)
+    landing_margin: float = 0.02           # ... and the sole's mid-point before a front edge
     roomy_toe_clearance: float = 0.04      # ... where a tread has room: more before a riser
     roomy_shank_clearance: float = 0.04    # ... and more below one (see heading_footholds)
     max_speed: float = 50.0                # |v| beyond this (rad/s or m/s) is an exploding state
@@ -326,10 +326,10 @@ class WalkingController:
                                             - s.foothold_margin, 0.0)
                                  + np.array([0.0, s.shank_clearance]))     # front, back
         # the sole's mid-point (2 cm ahead of the foot point) stays in the foothold too,
-        # by landing_margin more before a step down (a foot stepping down lands 1.5 cm long)
+        # by landing_margin more at a front edge (a foot lands up to 1.8 cm long: 95th
+        # percentile on the stones; 1.5 cm stepping down)
         centre = np.array([k.sole_fraction - 0.5, 0.0]) * k.sole_length
-        self._sole_open = tuple(np.maximum(ends - s.sole_overhang - s.foothold_margin, centre))
-        self._sole_drop = tuple(np.maximum(ends - s.sole_overhang - s.foothold_margin,
+        self._sole_open = tuple(np.maximum(ends - s.sole_overhang - s.foothold_margin,
                                            centre + [s.landing_margin, 0.0]))
         # where the tread has room: the toe further from a riser ahead (the swing rises
         # over the nosing before it moves on), the tarsus further below one behind, and
@@ -337,7 +337,7 @@ class WalkingController:
         roomy_riser = tuple(np.array(self._sole_riser) + [s.roomy_toe_clearance,
                                                           s.roomy_shank_clearance])
         heel_on = max(ends[1] + k.sole_radius - s.foothold_margin, 0.0)
-        self._sole_roomy = (roomy_riser, self._sole_drop, (self._sole_drop[0], heel_on))
+        self._sole_roomy = (roomy_riser, self._sole_open, (self._sole_open[0], heel_on))
         self.stats = {"statuses": {}, "touchdowns": 0, "early_touchdowns": 0,
                       "qp_failures": 0, "mpfc_statuses": {}, "alip_filter": {}}
         self.touchdowns: list = []
@@ -532,14 +532,18 @@ class WalkingController:
             return
         self._footholds_src = footholds
         turned = heading_footholds(footholds, self.R_frame, self._sole_riser, self._sole_open,
-                                   drop=self._sole_drop, roomy=self._sole_roomy)
+                                   roomy=self._sole_roomy)
         rise = self.settings.max_swing_rise
         if np.isfinite(rise) and len(turned):
             # the next swing foot cannot climb or drop more than this in one swing (a
-            # step over a stair tread would be 30 cm up with the folded leg under the hip)
+            # step over a stair tread would be 30 cm up with the folded leg under the hip),
+            # nor land this far from the stance foot's height (a foot left on the top
+            # step while the other goes two treads down puts the tarsus on the nosing
+            # between them: 27 cm stairs, right tarsus at 7.99 s)
+            ref = (self._swing_start_z, float(self.p_stance[2]))
             kept = [f for f in turned
-                    if abs(float(f.height_at(np.mean(f.vertices, axis=0)[:2]))
-                           - self._swing_start_z) <= rise]
+                    if max(abs(float(f.height_at(np.mean(f.vertices, axis=0)[:2])) - z)
+                           for z in ref) <= rise]
             turned = FootholdSet(kept)
         self.mpfc.set_footholds(turned)
 

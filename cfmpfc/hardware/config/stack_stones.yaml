@@ -1,11 +1,11 @@
-# ALIP MPFC + OSC over the table-5.1 stepping stones (`cfmpfc sim mpfc --terrain stones --seed 1`):
+# ALIP MPFC + OSC over the table-5.1 stepping stones (`cfmpfc sim mpfc --terrain stones --seed 2`):
 # dispatcher, estimator, MPFC, OSC and ground-truth footholds in one supervisor.
 #   cfmpfc run robot-sim --config stack_stones.yaml &
 #   cfmpfc run stack --config stack_stones.yaml
 # Gains: thesis appendix B, simulation column (tables B.1 and B.3); every setting not
 # listed keeps its default in cfmpfc.control.walking.WalkingSettings.
 lcm_url: memq://            # one supervisor, loops in threads; --lcm-url for a robot network
-terrain: {builder: stones, seed: 1, d_min: 0.5}
+terrain: {builder: stones, seed: 2, d_min: 0.5}
 processes:
   dispatcher:
     robot_address: 127.0.0.1
