@@ -240,17 +240,9 @@ class CfMpfc:
             return keep("solver_failed", f"{type(exc).__name__}: {exc}")
 
     def _inside(self, plan: CascadedPlan) -> bool:
-        """Every footstep n >= 1 in its foothold; a decided one (its foot lands at knot 1:
-        `CascadedNlp.decided`) on its foothold's plane only, as its membership rows say:
-        where it stands is the measured state's, not this plan's choice."""
         fs = self.nlp.footholds
-        decided = set(getattr(self.nlp, "decided", ()))
-        for n, (p, i) in enumerate(zip(plan.footsteps[1:], plan.regions), start=1):
-            if i < 0:
-                return False
-            f = fs[i]
-            miss = abs(float(f.normal @ p) - f.offset) if n in decided else f.violation(p)
-            if miss > self.settings.inside_tol:
+        for p, i in zip(plan.footsteps[1:], plan.regions):
+            if i < 0 or fs[i].violation(p) > self.settings.inside_tol:
                 return False
         return True
 

@@ -37,11 +37,8 @@ the polishing QP is skipped and only the membership correction applied (m = 0 on
 
 Robot-agnostic by contract (imports nothing of models or terrain): the NLP provides
 ``membership`` (a :class:`Membership`), ``group_points(z)``, ``restrict(regions | None)``
-and ``restriction_values()``, optionally ``decided_groups()``: groups whose point the
-problem already fixes (a footstep whose foot is down); the ADMM iterations leave them
-unpenalised, and their restriction (whatever `restrict` writes for them) is the NLP's. The
-caller provides the projector ``project(points (G, d)) -> (points, regions)`` as in
-`cfmpfc.sqp.admm`.
+and ``restriction_values()``; the caller provides the projector
+``project(points (G, d)) -> (points, regions)`` as in `cfmpfc.sqp.admm`.
 """
 from __future__ import annotations
 
@@ -209,19 +206,14 @@ class AdmmSqpSolver(SqpSolver):
             info.initial_step = d.copy()
             X = zg + d[steps]
             a = st.admm
-            # decided groups (the NLP's ``decided_groups()``, e.g. a footstep whose foot is
-            # down already): not projected, their restriction is the NLP's business
-            decided = np.asarray(getattr(self.inner, "decided_groups", lambda: ())(), int)
             if a.iterations:
                 zc, w = X.copy(), np.zeros_like(X)
-                Wg = np.tile(self._W, (len(steps), 1))       # the penalty's weight per group
-                Wg[decided] = 0.0
                 Pr = Px.copy()
-                Pr[self._gdiag] += a.rho * Wg.ravel()
+                Pr[self._gdiag] += a.rho * np.tile(self._W, len(steps))
                 for k in range(a.iterations):
                     if k:   # k = 0: z_0 = x_0, w_0 = 0 make the x-update return x_0 itself
                         qk = q.copy()
-                        qk[np.ravel(steps)] += (a.rho * Wg * (zg - zc + w)).ravel()
+                        qk[np.ravel(steps)] += (a.rho * self._W * (zg - zc + w)).ravel()
                         self.qp.update(Px=Pr, q=qk, l=l0, u=u0)
                         r = self.qp.solve(np.zeros(len(l)))
                         iters.append(r.iterations)
@@ -232,7 +224,6 @@ class AdmmSqpSolver(SqpSolver):
                         X = zg + d[steps]
                     t0 = time.perf_counter()
                     zc = np.asarray(self.project(X + w)[0], float)
-                    zc[decided] = X[decided]              # no penalty, no residual
                     t_proj += time.perf_counter() - t0
                     w = w + X - zc
                     info.residuals.append(float(np.sqrt(np.sum(self._W * (X - zc) ** 2))))
@@ -241,7 +232,6 @@ class AdmmSqpSolver(SqpSolver):
             pts, regions = self.project(X)
             regions = tuple(int(i) for i in regions)
             info.projected, info.regions = np.asarray(pts, float), regions
-            info.projected[decided] = X[decided]
             if min(regions, default=0) < 0:
                 raise RuntimeError("projection found no region")
             try:   # an NLP may use the projections to guess the active faces

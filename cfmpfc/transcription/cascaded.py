@@ -22,9 +22,7 @@ Rows added to the whole-body ones:
   stance    p_0 = measured stance-foot midpoint (toe/heel);
   touchdown toe z = heel z = p_n,z and toe-heel midpoint xy = p_n,xy at the knot foot n
             lands (8.20) -- this replaces the whole-body "height under the guess" rows at
-            those knots (freed here), so p_n may move to a stone of another height; a foot
-            landing at knot 1 keeps only its midpoint rows (its pose is the measured
-            state's, so p_1 is *decided*: ``decided``, see `restrict`);
+            those knots (freed here), so p_n may move to a stone of another height;
   stitch    x_c = g(q_K, v_K, p_F) (8.21, 8.23g);
   alip_0    x^a_0 = exp(A T_rem) x_c (8.23h), T_rem from t_K to the end of the single stance
             on p_F (in double stance the remainder plus T_ss: the ALIP ignores double stance
@@ -159,7 +157,6 @@ class CascadedNlp(FootholdRestriction):
         self._wbv = NlpValues.allocate(wb.structure)
         self.footholds = None           # the candidate set `restrict` indexes into
         self.regions = None             # per footstep n >= 1 (None: membership rows off)
-        self.decided = ()               # footsteps landing at knot 1 (set by `update`)
         self._init_membership()
         self.values_ready = False
         self.build_s = time.perf_counter() - t0
@@ -263,16 +260,10 @@ class CascadedNlp(FootholdRestriction):
             if n != self._td_step[j]:
                 raise ValueError(f"touchdown of footstep {n} at knot {j + 1}: the structure "
                                  f"expects footstep {self._td_step[j]} there")
-            # a foot landing at knot 1 has its pose fixed by the measured state (collocation
-            # from knot 0, no-slip at knot 1): its toe and heel heights are data, so their rows
-            # (= p_1,z twice, and p_1,z on the foothold plane) made the QP infeasible by
-            # 1e-5..2e-3. Only the midpoint rows stay: p_1,xy is where the foot is.
-            rows = TD_ROWS * j + 4 * f + (np.arange(2, 4) if j == 0 else np.arange(4))
+            rows = TD_ROWS * j + 4 * f + np.arange(4)
             self._td_lo[rows] = self._td_hi[rows] = 0.0
             self._td_n[rows] = n
             self._td_pC[rows] = -1.0
-        # footsteps already on the ground at knot 1: decided (`restrict` keeps their plane only)
-        self.decided = tuple(n for j, _, n in self.touchdowns if j == 0)
         self.values_ready = True
 
     def _nominal_steps(self, foot: int) -> np.ndarray:

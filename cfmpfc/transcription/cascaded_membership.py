@@ -82,14 +82,7 @@ class FootholdRestriction:
         is what makes the polish converge on the footstep height (the coordinate the
         unconstrained step gets most wrong, e.g. a block's 20-30 cm) in tens rather than
         a thousand iterations. (Fixing the faces a projection lies on as equalities too
-        converges faster still but pins footsteps to stone edges: they never step up.)
-
-        A *decided* footstep (``self.decided``: its foot lands at knot 1, so its midpoint
-        is the measured foot's) keeps only its foothold's plane: its x, y identity rows
-        and halfspace rows stay released. Its foot already stands where it stands, a few
-        mm over a polygon edge included; holding it to the polygon made the QP infeasible.
-        The plane gives p_1,z (the touchdown height rows are off at knot 1), so the
-        footstep is the point of the foothold's surface under the foot."""
+        converges faster still but pins footsteps to stone edges: they never step up.)"""
         m = self.settings.slots + 4
         self._mC[:] = self._mC_open
         self._mlo[:], self._mhi[:] = self._mlo_open, self._mhi_open
@@ -98,7 +91,6 @@ class FootholdRestriction:
             self.regions = None
             return
         regions = tuple(int(i) for i in regions)
-        decided = {n - 1 for n in getattr(self, "decided", ())}
         for g, i in enumerate(regions):
             if i < 0:
                 continue
@@ -112,17 +104,15 @@ class FootholdRestriction:
                 if projected is not None:      # the plane: an equality row in the QP
                     qlo[2], qhi[2] = lo[2], hi[2]
                 k = np.array([XY_SCALE, XY_SCALE, 1.0])
-                a = 2 if g in decided else 0   # decided: the height row alone
-                self._mlo[r0 + a:r0 + 3], self._mhi[r0 + a:r0 + 3] = (k * qlo)[a:], (k * qhi)[a:]
-                self._elo[r0 + a:r0 + 3], self._ehi[r0 + a:r0 + 3] = (k * lo)[a:], (k * hi)[a:]
+                self._mlo[r0:r0 + 3], self._mhi[r0:r0 + 3] = k * qlo, k * qhi
+                self._elo[r0:r0 + 3], self._ehi[r0:r0 + 3] = k * lo, k * hi
                 continue
             if A.shape[0] > m - 4:
                 raise ValueError(f"foothold {i}: {A.shape[0]} halfspaces exceed the {m - 4} slots")
             rows = np.vstack([A, fh.normal[None]])
             r1 = r0 + 3
-            a = len(c) if g in decided else 0  # decided: the plane row alone
-            self._mC[3 * (r1 + a):3 * (r1 + len(rows))] = rows[a:].ravel()
-            self._mhi[r1 + a:r1 + len(c)] = c[a:]
+            self._mC[3 * r1:3 * (r1 + len(rows))] = rows.ravel()
+            self._mhi[r1:r1 + len(c)] = c
             self._mlo[r1 + len(c)] = self._mhi[r1 + len(c)] = float(fh.offset)
             self._elo[r1:r1 + len(rows)] = self._mlo[r1:r1 + len(rows)]
             self._ehi[r1:r1 + len(rows)] = self._mhi[r1:r1 + len(rows)]
@@ -142,10 +132,6 @@ class FootholdRestriction:
 
     def group_points(self, z: np.ndarray) -> np.ndarray:
         return z[self.Pz[1:]]
-
-    def decided_groups(self) -> np.ndarray:
-        """Groups (footstep n - 1) whose foot lands at knot 1 this tick (`restrict`)."""
-        return np.array([n - 1 for n in getattr(self, "decided", ())], int)
 
     def restriction_values(self):
         """(C nonzeros, lo, hi) of the membership rows as the QP sees them."""

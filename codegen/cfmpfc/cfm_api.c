@@ -320,15 +320,11 @@ static int tick(cfm_solver *s, int iterations) {
   memcpy(s->plan_cand, s->cand, sizeof(int) * (size_t)s->nc);
   s->plan_nc = s->nc;
   s->have_plan = 1;
-  int inside = 1;                           /* CfMpfc._inside: a decided footstep on its plane */
+  int inside = 1;                           /* CfMpfc._inside */
   for (int g = 0; g < CFM_NG && inside; ++g) {
     int i = s->plan_regions[g];
-    if (i < 0) { inside = 0; break; }
-    const cfm_foothold *f = &s->fh[s->cand[i]];
-    const double *p = s->plan_z + CFM_ZP + 3 * (g + 1);
-    double miss = s->decided[g] ? fabs(f->n[0] * p[0] + f->n[1] * p[1] + f->n[2] * p[2] - f->b)
-                                : cfm_foothold_violation(f, p);
-    if (miss > CFM_INSIDE_TOL) inside = 0;
+    if (i < 0 || cfm_foothold_violation(&s->fh[s->cand[i]], s->plan_z + CFM_ZP + 3 * (g + 1)) > CFM_INSIDE_TOL)
+      inside = 0;
   }
   info->footsteps_inside = inside;
   info->status = ok ? CFM_TICK_OK : CFM_TICK_SOLVER_FAILED;

@@ -62,7 +62,6 @@ struct cfm_solver {
   double mC[3 * CFM_N_MEMBER], mlo[CFM_N_MEMBER], mhi[CFM_N_MEMBER], elo[CFM_N_MEMBER], ehi[CFM_N_MEMBER];
   double mC_open[3 * CFM_N_MEMBER], mlo_open[CFM_N_MEMBER], mhi_open[CFM_N_MEMBER];
   int regions[CFM_NG], have_regions;
-  unsigned char decided[CFM_NG];            /* footstep g + 1 lands at knot 1 (CascadedNlp.decided) */
   /* function outputs */
   double kin_val[CFM_K * CFM_KIN_ROWS], kin_jac[CFM_K * CFM_KIN_NNZ];
   double td_val[CFM_K * CFM_TD_ROWS], td_jac[CFM_K * CFM_TD_NNZ], st_val[4], st_jac[CFM_ST_NNZ];

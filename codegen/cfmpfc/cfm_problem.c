@@ -301,16 +301,12 @@ int cfm_update(cfm_solver *s, double t, const double *q0, const double *v0, cons
   for (int r = 0; r < CFM_TD_ROWS * K; ++r) {
     s->td_lo[r] = -INFINITY; s->td_hi[r] = INFINITY; s->td_pC[r] = 0.0; s->td_n[r] = 0;
   }
-  for (int g = 0; g < CFM_NG; ++g) s->decided[g] = 0;
   for (int e = 0; e < ntd; ++e) {
     int j = tdj[e], n = e + 1;
     if (n != cfm_td_step[j])
       return CFM_FAIL(s, -1, "touchdown of footstep %d at knot %d: the structure expects footstep %d there",
                       n, j + 1, cfm_td_step[j]);
-    /* landing at knot 1: the pose is the measured state's, only the midpoint rows stay and
-       the footstep is decided (CascadedNlp.update) */
-    if (j == 0) s->decided[n - 1] = 1;
-    for (int i = j == 0 ? 2 : 0; i < 4; ++i) {
+    for (int i = 0; i < 4; ++i) {
       int r = CFM_TD_ROWS * j + 4 * tdf[e] + i;
       s->td_lo[r] = s->td_hi[r] = 0.0; s->td_n[r] = n; s->td_pC[r] = -1.0;
     }

@@ -226,11 +226,6 @@ static void enforce(cfm_solver *s, double *x, const double *Cv, const double *lo
         if (!(lo_c[a] <= hi_c[a])) ok = 0;
         xg[a] = X[a] < lo_c[a] ? lo_c[a] : (X[a] > hi_c[a] ? hi_c[a] : X[a]);
       }
-    } else if (s->decided[g]) {  /* a decided footstep's plane alone: closed form */
-      const cfm_foothold *f = &s->fh[s->cand[s->regions[g]]];
-      double nWn = 0.0, r = -f->b;
-      for (int a = 0; a < 3; ++a) { nWn += f->n[a] * f->n[a] / WtW[4 * a]; r += f->n[a] * X[a]; }
-      for (int a = 0; a < 3; ++a) xg[a] = X[a] - r / nWn * f->n[a] / WtW[4 * a];
     } else {                     /* the chosen foothold's weighted projection (exact QP) */
       const cfm_foothold *f = &s->fh[s->cand[s->regions[g]]];
       ok = cfm_foothold_project(f, WtW, X, xg) == 0;

@@ -302,16 +302,16 @@ void cfm_restrict(cfm_solver *s, const int *regions) {
     s->regions[g] = regions[g];
     if (regions[g] < 0) continue;
     const cfm_foothold *f = &s->fh[s->cand[regions[g]]];
-    int r0 = g * m, a = s->decided[g];    /* decided: the plane alone (restrict) */
+    int r0 = g * m;
     if (f->is_box) {                      /* bounds on the identity rows, the plane exact */
-      for (int i = a ? 2 : 0; i < 3; ++i) {
+      for (int i = 0; i < 3; ++i) {
         s->mlo[r0 + i] = k[i] * f->lo[i]; s->mhi[r0 + i] = k[i] * f->hi[i];
         s->elo[r0 + i] = k[i] * f->lo[i]; s->ehi[r0 + i] = k[i] * f->hi[i];
       }
       continue;
     }
     int r1 = r0 + 3, nr = f->rows;
-    for (int i = a ? nr : 0; i < nr; ++i) {
+    for (int i = 0; i < nr; ++i) {
       for (int c = 0; c < 3; ++c) s->mC[3 * (r1 + i) + c] = f->A[3 * i + c];
       s->mhi[r1 + i] = f->c[i];
     }
