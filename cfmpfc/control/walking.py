@@ -85,7 +85,9 @@ class WalkingSettings:
     point), but the sole is a line 18 cm long, 11 cm of it ahead of that point, and
     ends in spheres of 1.7 cm radius. Each foothold is therefore shrunk along the heading
     by the sole's reach (Minkowski difference with the sole's segment), less the
-    ``foothold_margin`` its source already left (4 cm for the terrain builders): fully,
+    ``foothold_margin`` its source already left (4 cm for the terrain builders, whose
+    footholds either side of a riser lie 8 cm apart; ``riser_gap``: the widest gap a
+    source may leave there, e.g. S3's margins and smoothing leave 24 cm): fully,
     plus ``sole_clearance``, on a side facing a higher foothold (a step up cannot put the
     toe into the riser, nor a step down the heel); elsewhere the sole may pass the face's
     edge by ``sole_overhang`` (7 cm, the sphere centres; the heel then still rests on the
@@ -132,6 +134,7 @@ class WalkingSettings:
     early_touchdown_window: float = 0.1    # ... and more than this before the planned time
     toe_pitch: str = "surface"             # swing sole parallel to: "surface" | "com_plane"
     foothold_margin: float = 0.04          # margin the foothold source already left (see below)
+    riser_gap: float = 0.0                 # ... and the widest gap it may leave across a riser
     sole_clearance: float = 0.01           # ... the clearance kept from a riser
     sole_overhang: float = 0.07            # ... and how far the sole may pass an open edge
     shank_clearance: float = 0.08          # ... and more from a riser behind (stepping down)
@@ -154,7 +157,7 @@ class WalkingSettings:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: expected a positive number, got {v!r}")
-        for name in ("stand_s", "start_shift_s", "fallback_damping", "foothold_margin",
+        for name in ("stand_s", "start_shift_s", "fallback_damping", "foothold_margin", "riser_gap",
                  "ds_weight_share",
                  "sole_clearance", "sole_overhang", "shank_clearance", "landing_margin",
                  "roomy_toe_clearance", "roomy_shank_clearance"):
@@ -172,7 +175,8 @@ class WalkingSettings:
 
 def heading_footholds(footholds: FootholdSet, R: np.ndarray, riser=(0.0, 0.0), open_=(0.0, 0.0),
                       window: float = 0.2, step: float = 0.03, drop=None, roomy=None,
-                      contiguous: float = 0.1, min_depth: float = 0.05) -> FootholdSet:
+                      contiguous: float = 0.1, min_depth: float = 0.05,
+                      wide: float = 0.0, margin: float = 0.0) -> FootholdSet:
     """Footholds in the heading frame turned by ``R`` about z (``p' = R' p``), each shrunk
     by the sole's segment on the frame's x axis (footholds that vanish are dropped).
 
@@ -183,7 +187,15 @@ def heading_footholds(footholds: FootholdSet, R: np.ndarray, riser=(0.0, 0.0), o
     shrinks it prefers, used on a face that keeps ``min_depth`` along x under them (a
     deep stair tread; a shallow one keeps the least); ``nosing`` is for a side whose lower
     neighbour begins within ``contiguous`` (a stair's nosing, not the gap around a
-    stepping stone). ``c_i - max(a_x front, -a_x back)`` is exact for a segment.
+    stepping stone). A higher neighbour *behind* beyond ``window`` but within ``wide``
+    (a source that leaves wider gaps across a riser than twice its ``margin``: a
+    camera's map) still shrinks the back, as if the riser stood in the middle of the
+    gap, by the riser's shrink less the part of the gap beyond ``margin`` (never below
+    ``open_``): stepping down, the shank needs that clearance (perceived 40 cm stairs: a
+    foot 16 cm below the nosing put the tarsus on it). A riser ahead is left to the open
+    rule there: the perceived edge before it is 12 cm short of it, and the toe's extra
+    shrink stopped the perceived ascent.
+    ``c_i - max(a_x front, -a_x back)`` is exact for a segment.
     """
     drop = open_ if drop is None else drop
     turned = []
@@ -199,6 +211,7 @@ def heading_footholds(footholds: FootholdSet, R: np.ndarray, riser=(0.0, 0.0), o
     for f, (lo, hi), poly in zip(turned, boxes, polygons):
         z = float(f.height_at(0.5 * (lo[:2] + hi[:2])))
         up, down, nose = [False, False], [False, False], [False, False]    # (front, back)
+        far = [np.inf, np.inf]        # gap to a higher neighbour behind in (window, wide]
         for g, (glo, ghi), gpoly in zip(turned, boxes, polygons):
             if g is f or ghi[1] < lo[1] or glo[1] > hi[1]:
                 continue
@@ -207,14 +220,20 @@ def heading_footholds(footholds: FootholdSet, R: np.ndarray, riser=(0.0, 0.0), o
                 continue
             dz = float(g.height_at(0.5 * (glo[:2] + ghi[:2]))) - z
             for side, gap in enumerate(gaps):
+                if side == 1 and dz >= step and window < gap <= wide:
+                    far[1] = min(far[1], gap)       # a riser behind: see the docstring
                 if -0.01 <= gap <= window:
                     up[side] |= dz >= step
                     down[side] |= dz <= -step
                     nose[side] |= dz <= -step and gap <= contiguous
 
         def shrink(riser_, drop_, nosing_):
-            return [riser_[i] if up[i] else nosing_[i] if nose[i] else drop_[i] if down[i]
-                    else open_[i] for i in (0, 1)]
+            out = [riser_[i] if up[i] else nosing_[i] if nose[i] else drop_[i] if down[i]
+                   else open_[i] for i in (0, 1)]
+            for i in (0, 1):
+                if not up[i] and np.isfinite(far[i]):
+                    out[i] = max(out[i], riser_[i] + margin - 0.5 * far[i])
+            return out
 
         front, back = shrink(riser, drop, drop)
         if roomy is not None:
@@ -531,8 +550,10 @@ class WalkingController:
         if footholds is self._footholds_src and not force:
             return
         self._footholds_src = footholds
+        s = self.settings
         turned = heading_footholds(footholds, self.R_frame, self._sole_riser, self._sole_open,
-                                   roomy=self._sole_roomy)
+                                   roomy=self._sole_roomy, wide=s.riser_gap,
+                                   margin=s.foothold_margin)
         rise = self.settings.max_swing_rise
         if np.isfinite(rise) and len(turned):
             # the next swing foot cannot climb or drop more than this in one swing (a

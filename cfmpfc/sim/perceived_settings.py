@@ -52,6 +52,10 @@ class PerceivedSettings:
     flying_pixel_filter: bool = True       # drop mixed pixels at depth edges first
     seed_radius: float = 0.3               # [m] map seeded at the feet's height at reset
     max_step_height: float = 0.35          # [m] footholds beyond this up/down: unreachable
+    # [m] the widest gap the perceived footholds leave across a riser (S3's curvature band
+    # and margins: 24-25 cm at the 40 cm stairs, 8 cm on ground truth); the walking
+    # controller still keeps its clearance from a riser there (WalkingSettings.riser_gap)
+    riser_gap: float = 0.3
     stale_s: float = 0.5                   # no good frame this long: "footholds_stale"
     snapshot_hz: float = 2.0               # map snapshots kept for the replay (0: none)
     record_truth: bool = False             # keep a SensorLog of the run (estimator replay)
@@ -72,7 +76,8 @@ class PerceivedSettings:
             x = getattr(self, name)
             if not (math.isfinite(x) and x > 0):
                 raise ValueError(f"{name}: expected a positive number, got {x!r}")
-        for name in ("extra_latency_s", "snapshot_hz", "seed_radius", "max_step_height"):
+        for name in ("extra_latency_s", "snapshot_hz", "seed_radius", "max_step_height",
+                     "riser_gap"):
             x = getattr(self, name)
             if not (math.isfinite(x) and x >= 0):
                 raise ValueError(f"{name}: expected a number >= 0, got {x!r}")

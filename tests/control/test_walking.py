@@ -155,6 +155,39 @@ def test_heading_footholds_roomy_shrink_only_where_the_tread_has_room():
         assert hi == pytest.approx(shi - front, abs=2e-3)
         assert lo == pytest.approx(slo + back, abs=2e-3)
 
+def test_heading_footholds_keep_the_riser_clearance_across_a_wide_gap():
+    """A camera's map leaves 24 cm across a riser where the builders leave 8 (each tread
+    8 cm shorter at both ends here): with ``wide`` the shrunk edge keeps the clearance
+    from the riser that the builders' footholds give (riser shrink + margin, the riser in
+    the gap's middle) stepping down (the shank, a riser behind); without it, and on the
+    way up (a riser ahead), that side is an open edge."""
+    from cfmpfc.terrain import ConvexFoothold
+    margin, riser, open_ = 0.04, (0.15, 0.14), (0.04, 0.0)
+    stairs = builders.stairs_up_down(depth=0.40, rise=0.15, steps=2, margin=margin)
+    narrow = []
+    for f in stairs.footholds:
+        A = np.asarray(f.A, float)
+        c = np.asarray(f.c, float) - 0.08 * (np.abs(A[:, 0]) > 0.5)
+        narrow.append(ConvexFoothold.from_hform(f.normal, f.offset, A, c))
+    kw = dict(riser=riser, open_=open_)
+    exact = heading_footholds(stairs.footholds, np.eye(3), **kw)
+    wide = heading_footholds(narrow, np.eye(3), wide=0.3, margin=margin, **kw)
+    plain = heading_footholds(narrow, np.eye(3), **kw)
+    ranges = [_x_range_at(f) for f in stairs.footholds]
+    heights = [float(f.offset) for f in stairs.footholds]
+    up = 1                                        # the first tread: a riser ahead
+    down = 3                                      # the first tread down: a riser behind
+    assert heights[down] < heights[2] and heights[up] > heights[0]
+    nose = ranges[up][1] + margin
+    assert _x_range_at(exact[up])[1] == pytest.approx(nose - margin - riser[0], abs=2e-3)
+    for out in (wide, plain):                    # a riser ahead: the open rule (docstring)
+        assert _x_range_at(out[up])[1] == pytest.approx(nose - 0.12 - open_[0], abs=2e-3)
+    foot = ranges[down][0] - margin              # the riser behind it
+    for out in (exact, wide):
+        assert _x_range_at(out[down])[0] == pytest.approx(foot + margin + riser[1], abs=2e-3)
+    assert _x_range_at(plain[down])[0] == pytest.approx(foot + 0.12 + open_[1], abs=2e-3)
+
+
 def builders_yaw(yaw):
     c, s = np.cos(yaw), np.sin(yaw)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])

@@ -1,9 +1,8 @@
 """Closed loops with perception and estimation (issue 14, item 3): ALIP MPFC + OSC on the
 invariant EKF's state and the depth camera's footholds.
 
-Only the beam is here: the 40 x 15 cm stairs are walked on ground truth (the slow test in
-tests/control/test_walking.py) but not yet on perceived footholds, and the bricks not at
-all (README, "Perception and estimation in the loop"). The footholds' latency is fixed (10 ms,
+The beam and the 40 x 15 cm stairs are here; the bricks are not crossed yet (README,
+"Perception and estimation in the loop"). The footholds' latency is fixed (10 ms,
 above the measured perception cycle) so that the outcome repeats: the perceived tread
 (13-15 cm) is at the controller's limit, and a measured latency changes from run to run.
 """
@@ -33,3 +32,26 @@ def test_perceived_35cm_beam_is_crossed(estimation):
     if estimation:
         assert src["counts"]["estimate"] == {"ok": src["estimator_us"]["count"]}
         assert src["estimation"]["horizontal_drift_m"] < 0.1
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("estimation", [
+    False,
+    pytest.param(True, marks=pytest.mark.xfail(
+        strict=True, reason="issue 14 target not met yet: on the estimated state the walk "
+        "crosses, but one swing toe stubs the top step's nosing on the way up (t = 5.08 s, "
+        "a touchdown off every tread)")),
+], ids=["true_state", "estimated"])
+def test_perceived_40cm_stairs_are_crossed_up_and_down(estimation):
+    """40 x 15 cm stairs, 4 up, a landing, 4 down, on perceived footholds: the perceived
+    treads are 15-25 cm of the 40 (S3's band across each riser), which the walking
+    controller's riser clearance must still see (``riser_gap``)."""
+    from cfmpfc.sim.scenes import build_scene
+    scene = build_scene("stairs40")
+    source = perceived_source(True, estimation, latency="fixed", extra_latency_s=0.01)
+    record, loop = run_scene(scene, source=source)
+    assert record.success, record.meta["detail"]
+    assert record.q[-1, 0] > 3.6                               # past the last step down
+    margins = touchdown_margins(record, scene.terrain, loop.cassie)
+    assert len(margins) >= 40
+    assert all(m["steppable"] for m in margins), [m for m in margins if not m["steppable"]]

@@ -69,7 +69,7 @@ def run_scene(scene, controller: str = "mpfc", timing: str = "ideal", progress=N
               alip_filter: bool = False):
     """Run a :class:`~cfmpfc.sim.scenes.Scene`: (record, closed loop). With perception,
     the walking controller's footholds come with S3's safety margin already taken, which
-    its ``foothold_margin`` is told. ``mpfc``: as in :func:`make_controller`;
+    its ``foothold_margin`` is told, and with wider gaps across risers (``riser_gap``). ``mpfc``: as in :func:`make_controller`;
     ``alip_filter``: MPFC sees the ALIP Kalman filter's state (thesis 7.3)."""
     from cfmpfc.sim.runner import ClosedLoop, Faults, RunSettings
 
@@ -78,6 +78,7 @@ def run_scene(scene, controller: str = "mpfc", timing: str = "ideal", progress=N
     settings = getattr(source, "settings", None)
     if controller == "mpfc" and getattr(settings, "footholds", None) == "perception":
         walking["foothold_margin"] = settings.s3.margin_px * settings.mapping.resolution
+        walking["riser_gap"] = settings.riser_gap
     loop = ClosedLoop(scene.terrain, RunSettings(duration=scene.duration,
                                                  commands=scene.commands,
                                                  stop_at_goal=scene.goal,
