@@ -12,8 +12,8 @@ library refuses to run for another one.
 
 The hash covers the layout (sizes and every index array) and the constants rounded to
 6 significant digits, so machine-level noise in IK poses, nominal forces or matrix
-exponentials does not change it while any change of the problem does. The walking velocity is a per-tick input
-(its default is exported, not hashed).
+exponentials does not change it while any change of the problem does. The walking
+velocity is a per-tick input (its default is exported, not hashed).
 """
 from __future__ import annotations
 

@@ -211,7 +211,7 @@ def heading_footholds(footholds: FootholdSet, R: np.ndarray, riser=(0.0, 0.0), o
     for f, (lo, hi), poly in zip(turned, boxes, polygons):
         z = float(f.height_at(0.5 * (lo[:2] + hi[:2])))
         up, down, nose = [False, False], [False, False], [False, False]    # (front, back)
-        far = [np.inf, np.inf]        # gap to a higher neighbour behind in (window, wide]
+        far_back = np.inf             # gap to a higher neighbour behind in (window, wide]
         for g, (glo, ghi), gpoly in zip(turned, boxes, polygons):
             if g is f or ghi[1] < lo[1] or glo[1] > hi[1]:
                 continue
@@ -221,7 +221,7 @@ def heading_footholds(footholds: FootholdSet, R: np.ndarray, riser=(0.0, 0.0), o
             dz = float(g.height_at(0.5 * (glo[:2] + ghi[:2]))) - z
             for side, gap in enumerate(gaps):
                 if side == 1 and dz >= step and window < gap <= wide:
-                    far[1] = min(far[1], gap)       # a riser behind: see the docstring
+                    far_back = min(far_back, gap)   # a riser behind: see the docstring
                 if -0.01 <= gap <= window:
                     up[side] |= dz >= step
                     down[side] |= dz <= -step
@@ -230,9 +230,8 @@ def heading_footholds(footholds: FootholdSet, R: np.ndarray, riser=(0.0, 0.0), o
         def shrink(riser_, drop_, nosing_):
             out = [riser_[i] if up[i] else nosing_[i] if nose[i] else drop_[i] if down[i]
                    else open_[i] for i in (0, 1)]
-            for i in (0, 1):
-                if not up[i] and np.isfinite(far[i]):
-                    out[i] = max(out[i], riser_[i] + margin - 0.5 * far[i])
+            if not up[1] and np.isfinite(far_back):
+                out[1] = max(out[1], riser_[1] + margin - 0.5 * far_back)
             return out
 
         front, back = shrink(riser, drop, drop)
@@ -561,10 +560,10 @@ class WalkingController:
             # nor land this far from the stance foot's height (a foot left on the top
             # step while the other goes two treads down puts the tarsus on the nosing
             # between them: 27 cm stairs, right tarsus at 7.99 s)
-            ref = (self._swing_start_z, float(self.p_stance[2]))
+            lo, hi = sorted((self._swing_start_z, float(self.p_stance[2])))
             kept = [f for f in turned
-                    if max(abs(float(f.height_at(np.mean(f.vertices, axis=0)[:2])) - z)
-                           for z in ref) <= rise]
+                    if hi - rise <= float(f.height_at(np.mean(f.vertices, axis=0)[:2]))
+                    <= lo + rise]
             turned = FootholdSet(kept)
         self.mpfc.set_footholds(turned)
 

@@ -69,7 +69,8 @@ def run_scene(scene, controller: str = "mpfc", timing: str = "ideal", progress=N
               alip_filter: bool = False):
     """Run a :class:`~cfmpfc.sim.scenes.Scene`: (record, closed loop). With perception,
     the walking controller's footholds come with S3's safety margin already taken, which
-    its ``foothold_margin`` is told, and with wider gaps across risers (``riser_gap``). ``mpfc``: as in :func:`make_controller`;
+    its ``foothold_margin`` is told, and with wider gaps across risers (``riser_gap``).
+    ``mpfc``: as in :func:`make_controller`;
     ``alip_filter``: MPFC sees the ALIP Kalman filter's state (thesis 7.3)."""
     from cfmpfc.sim.runner import ClosedLoop, Faults, RunSettings
 
