@@ -4,7 +4,8 @@
   compiled kernel (``inekf_kernel``) and Lie-group helpers (``lie``);
 - ``estimator``: Cassie's floating-base estimator around it (leg kinematics, contact
   detection from ``contact``, IMU dropout and false-contact handling), one
-  ``update(SensorReading) -> StateEstimate`` per 2 kHz cycle;
+  ``update(SensorReading) -> StateEstimate`` per 2 kHz cycle, run as one compiled call
+  (``estimator_kernel``) where a compiler is available;
 - ``alip_kf``: the ALIP Kalman filter of section 7.3;
 - ``imu``, ``sensors``: the IMU error model and the sensor packet;
 - ``evaluate``: replay a ground-truth ``SensorLog`` and measure drift, velocity error,

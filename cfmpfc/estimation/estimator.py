@@ -20,8 +20,12 @@ With spring-based contact detection (as on the robot) a loaded leg flags both en
 blade foot; when the foot is tilted (toe and heel heights differ by ``blade_tilt``) only
 the lower end is taken to touch.
 
-Each cycle costs one ``computeJointJacobians`` and four frame placements and Jacobians of
-Pinocchio (a few microseconds) plus the filter's dense 27 x 27 algebra.
+Two implementations of the same cycle (``EstimatorSettings.backend``): ``"numpy"`` is the
+reference in Python (Pinocchio's ``computeJointJacobians`` and four frame placements and
+Jacobians, the contact logic below, ``InvariantEKF``); ``"c"`` runs all of it in one
+compiled call (:mod:`cfmpfc.estimation.estimator_kernel`), since the reference spends most
+of its ~250 us a cycle on a slow core in Python and numpy call overhead. ``"auto"`` takes
+the compiled cycle when a compiler is available. Tests check both agree to round-off.
 """
 from __future__ import annotations
 
@@ -32,6 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from cfmpfc.estimation import estimator_kernel as ek
 from cfmpfc.estimation.contact import ContactDetector, ContactSettings
 from cfmpfc.estimation.imu import IMU_POSITION
 from cfmpfc.estimation.inekf import CHI2_3DOF_999, InekfNoise, InvariantEKF
@@ -60,7 +65,7 @@ class EstimatorSettings:
     dropout_accel_density: float = 1.0   # m/s^2/sqrt(Hz): ~0.2 m/s over 50 ms
     max_dropout: float = 0.2             # s: then assume zero acceleration and rotation
     max_dt: float = 0.02                 # s: longer gaps are clamped and reported
-    backend: str = "auto"                # filter arithmetic: "auto", "c" or "numpy"
+    backend: str = "auto"                # the cycle: "auto", "c" (compiled) or "numpy"
     blade_tilt: float = 0.0015           # m: spring detection keeps the lower blade end
 
     def __post_init__(self):
@@ -92,7 +97,9 @@ class EstimatorSettings:
 class StateEstimate:
     """One cycle's estimate. ``covariance`` is the filter's error covariance in
     ``InvariantEKF``'s layout (rotation, velocity, position of the IMU, contact points,
-    biases); ``contacts`` the points in the filter, ``detected`` the detector's flags."""
+    biases); ``contacts`` the points in the filter, ``detected`` the detector's flags;
+    ``timings`` the update's phases in seconds (they differ per backend; ``total`` in
+    both)."""
 
     t: float
     q: np.ndarray
@@ -158,6 +165,71 @@ class CassieStateEstimator:
         self._eyes = [np.eye(3 * k) for k in range(5)]
         self._eye3 = self._eyes[1]
         self.t = None
+        self._cycle = None
+        if s.backend != "numpy":
+            fns = ek.kernel(c)
+            if fns is None and s.backend == "c":
+                raise ValueError(f"backend 'c': the compiled cycle is unavailable "
+                                 f"({ek.kernel_backend(c)})")
+            if fns is not None:
+                self._bind_kernel(fns[0])
+
+    backend = property(lambda self: "c" if self._cycle is not None else "numpy")
+
+    def _bind_kernel(self, cycle) -> None:
+        """Buffers of the compiled cycle (layout in ``estimator_kernel``). The filter's
+        mean, covariance and contact flags are shared with it, so ``self.filter`` stays
+        the state; the detector's flags and counts, the reject and stillness counters,
+        the held IMU sample and the last good joints live in these buffers (``detector``
+        only keeps the settings and seeds the flags on :meth:`reset`)."""
+        s, c, f = self.settings, self.cassie, self.filter
+        nj = c.nv - 6
+        on, off = s.contact.thresholds
+        self._ip = np.array([nj, s.reject_cycles, s.still_cycles, self._blade_rule,
+                             s.contact.source == "spring", s.contact.on_cycles,
+                             s.contact.off_cycles, *self._springs], np.intc)
+        imu = s.sensors.imu
+        self._dp = np.array([*self._r, self._enc_var, self._kin_var, s.gate, s.contact_speed,
+                             s.blade_tilt, s.max_dropout,
+                             (s.dropout_gyro_density / imu.gyro_density) ** 2,
+                             (s.dropout_accel_density / imu.accel_density) ** 2, on, off,
+                             self.detector.k_knee, self.detector.k_heel])
+        noise = f.noise
+        self._fprm = np.array([noise.imu.gyro_density ** 2, noise.imu.accel_density ** 2,
+                               noise.imu.gyro_bias_walk ** 2, noise.imu.accel_bias_walk ** 2,
+                               noise.contact_density ** 2, *f.g])
+        self._st = np.zeros(10 + 2 * nj)
+        self._cnt = np.zeros(16, np.intc)
+        self._in = np.zeros(18 + 2 * nj)
+        self._out = np.zeros(31 + 2 * nj + 12 * nj)
+        self._good_x = np.zeros(len(f._x))
+        self._flags = np.zeros(8, np.uint8)
+        self._q_joints, self._v_joints = self._st[10:10 + nj], self._st[10 + nj:]
+        self._gyro_used = self._st[7:10]
+        self._in_q, self._in_v, self._in_f = (self._in[6:6 + nj], self._in[6 + nj:6 + 2 * nj],
+                                              self._in[6 + 2 * nj:])
+        # one copy of out[:_n_out] a cycle holds q, v, b_g, b_a (views cut at _cuts)
+        self._n_out = 19 + 2 * nj
+        self._cuts = (7 + nj, 13 + 2 * nj, 16 + 2 * nj)
+        self._force_source = s.contact.source == "force"
+        self._cycle = cycle
+        # buffer addresses, taken once (each .ctypes.data costs about a microsecond)
+        self._bufs = np.array([a.ctypes.data for a in (
+            self._ip, self._dp, self._fprm, f._x, f._P, f._active, self._st, self._cnt,
+            self._in, self._out, self._good_x, self._flags)], np.uintp)
+        self._bufs_ptr = self._bufs.ctypes.data
+
+    @property
+    def _good(self) -> np.ndarray:
+        """The last finite filter mean (what a numerical failure restarts from)."""
+        return self._good_x
+
+    @_good.setter
+    def _good(self, x) -> None:
+        if self._cycle is None:
+            self._good_x = x
+        else:
+            self._good_x[:] = x                 # the compiled cycle writes this buffer
 
     # --- life cycle -------------------------------------------------------------------
     def reset(self, t: float, q, v=None, contacts=None) -> None:
@@ -171,30 +243,31 @@ class CassieStateEstimator:
         self.filter.reset(R, R @ (v[:3] + cross(omega, self._r)), q[:3] + R @ self._r)
         self.detector.reset(contacts)
         self.t = float(t)
+        self._good = self.filter.snapshot()
+        if self._cycle is not None:
+            st, cnt = self._st, self._cnt
+            st[0:3], st[3:6], st[6], st[7:10] = omega, R.T @ -self.filter.g, 0.0, omega
+            self._q_joints[:], self._v_joints[:] = q[7:], v[6:]
+            cnt[:] = 0
+            cnt[8:12] = self.detector.flags
+            return
         self._last_gyro, self._last_accel = omega.copy(), R.T @ -self.filter.g
         self._dropout = 0.0
         self._q_joints, self._v_joints = q[7:].copy(), v[6:].copy()
         self._rejects = [0] * 4
         self._still = [0] * 4
-        self._good = self.filter.snapshot()
 
     # --- one cycle --------------------------------------------------------------------
     def update(self, reading: SensorReading) -> StateEstimate:
         if self.t is None:
             raise ValueError("CassieStateEstimator.update: call reset() first")
+        if self._cycle is not None:
+            return self._update_compiled(reading)
         t0 = time.perf_counter()
-        s, f = self.settings, self.filter
+        f = self.filter
         events: list[str] = []
         t = float(reading.t)
-        dt = t - self.t if math.isfinite(t) else math.nan
-        if not (dt > 0):
-            events.append("bad_time")
-            dt = 0.0
-        else:
-            self.t = t
-            if dt > s.max_dt:
-                events.append("large_dt")
-                dt = s.max_dt
+        dt = self._time_step(t, events)
         gyro = self._propagate(reading.imu, dt, events)
         t1 = time.perf_counter()
 
@@ -229,6 +302,76 @@ class CassieStateEstimator:
         t4 = time.perf_counter()
         est.timings = {"propagate": t1 - t0, "kinematics": t2 - t1, "correct": t3 - t2,
                        "output": t4 - t3, "total": t4 - t0}
+        return est
+
+    def _time_step(self, t: float, events: list) -> float:
+        """The step to propagate over: 0 for a time that does not advance, clamped to
+        ``max_dt``; the clock moves only forward."""
+        dt = t - self.t if math.isfinite(t) else math.nan
+        if not (dt > 0):
+            events.append("bad_time")
+            return 0.0
+        self.t = t
+        if dt > self.settings.max_dt:
+            events.append("large_dt")
+            return self.settings.max_dt
+        return dt
+
+    def _update_compiled(self, reading: SensorReading) -> StateEstimate:
+        """The cycle of :meth:`update` in one compiled call: Python checks the shapes and
+        turns the returned bits into the events, in the reference's order."""
+        t0 = time.perf_counter()
+        events: list[str] = []
+        t = float(reading.t)
+        dt = self._time_step(t, events)
+        mode, nj = 0, len(self._in_q)
+        imu = reading.imu
+        if imu is not None:
+            g, a = np.asarray(imu.gyro, float), np.asarray(imu.accel, float)
+            if g.shape == (3,) and a.shape == (3,):
+                self._in[0:3], self._in[3:6] = g, a
+                mode = 1
+        qj, vj = np.asarray(reading.q_joints, float), np.asarray(reading.v_joints, float)
+        if qj.shape == (nj,) and vj.shape == (nj,):
+            self._in_q[:], self._in_v[:] = qj, vj
+            mode |= 2
+        forces = reading.contact_forces
+        if self._force_source and forces is not None:
+            forces = np.asarray(forces, float)
+            if forces.size == 12:
+                self._in_f[:] = forces.reshape(-1)
+                mode |= 4
+        t1 = time.perf_counter()
+        bits = self._cycle(self._bufs_ptr, mode, dt)
+        t2 = time.perf_counter()
+        if bits & ek.IMU_DROPOUT:
+            events.append("imu_dropout")
+        elif bits & ek.IMU_LOST:
+            events.append("imu_lost")
+        if bits & ek.JOINTS_INVALID:
+            events.append("joints_invalid")
+        elif bits & ek.CONTACT_INVALID:
+            events.append("contact_input_invalid")
+        if bits & ek.CONTACT_REJECTED:
+            events.append("contact_rejected")
+        if bits >> ek.DROPS_SHIFT:
+            events.extend(["contact_dropped"] * (bits >> ek.DROPS_SHIFT))
+        if bits & ek.CONTACT_MOVING:
+            events.append("contact_moving")
+        if bits & ek.NOT_FINITE:
+            events.append("filter_reset")
+            self.filter.restore(self._good)
+            self._cnt[:4] = 0
+            est = self._estimate(t, self._gyro_used.copy(), self._cnt[8:12].astype(bool),
+                                 tuple(events))
+        else:
+            a, b, c = self._cuts
+            out, flags = self._out[:self._n_out].copy(), self._flags.view(bool).copy()
+            est = StateEstimate(t, out[:a], out[a:b], self.filter._P.copy(), flags[:4],
+                                flags[4:], out[b:c], out[c:], _status(events), tuple(events))
+        t3 = time.perf_counter()
+        est.timings = {"inputs": t1 - t0, "kernel": t2 - t1, "output": t3 - t2,
+                       "total": t3 - t0}
         return est
 
     def _lower_end(self, flags, y) -> np.ndarray:
@@ -319,13 +462,20 @@ class CassieStateEstimator:
         v[:3] = R.T @ f.v - cross(w, r)
         v[3:6] = w
         v[6:] = self._v_joints
-        lost = "imu_lost" in events or "filter_reset" in events
-        degraded = any(e in events for e in ("imu_dropout", "joints_invalid",
-                                             "contact_input_invalid", "contact_rejected",
-                                             "bad_time", "large_dt"))
-        status = "lost" if lost else "degraded" if degraded else "ok"
         return StateEstimate(t, q, v, f.P.copy(), f.active.astype(bool), detected, f.bg.copy(),
-                             f.ba.copy(), status, tuple(events))
+                             f.ba.copy(), _status(events), tuple(events))
+
+
+_DEGRADING = ("imu_dropout", "joints_invalid", "contact_input_invalid", "contact_rejected",
+              "bad_time", "large_dt")
+
+
+def _status(events) -> str:
+    if not events:
+        return "ok"
+    if "imu_lost" in events or "filter_reset" in events:
+        return "lost"
+    return "degraded" if any(e in events for e in _DEGRADING) else "ok"
 
 
 __all__ = ["CassieStateEstimator", "EstimatorSettings", "LegKinematics", "STATUSES",

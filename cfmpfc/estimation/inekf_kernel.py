@@ -4,8 +4,11 @@
 through the codegen cache (``cfmpfc.sqp.codegen.build_c_library``), because at a 27-state
 filter numpy's per-call overhead (some 60 small calls a cycle) costs far more than the
 arithmetic. The C side exploits the transition's sparsity (``Phi = I`` plus the gravity and
-bias blocks) in ``Phi M Phi^T`` and solves the correction by Cholesky. Without a compiler
-the filter runs on numpy and says so (:func:`kernel_backend`). Tests check both agree.
+bias blocks) in ``Phi M Phi^T``, skips the inactive contact slots (zero, and they stay so),
+and solves the correction by Cholesky (``S = L L^T``, ``W = L^-1 H P``: the gain term is
+``W^T L^-1 z`` and ``P -= W^T W`` over the columns ``H P`` touches). Without a compiler
+the filter runs on numpy and says so (:func:`kernel_backend`). Tests check both agree;
+``estimator_kernel`` calls these two functions from its compiled cycle.
 
 Buffers (row-major doubles): ``x = [R (9), v, p, d_1..d_K, b_g, b_a]``, ``P`` (n x n),
 ``prm = [gyro_density^2, accel_density^2, gyro_walk^2, accel_walk^2, contact_density^2,
@@ -142,49 +145,70 @@ int cfmpfc_inekf_propagate(int K, double *x, double *P, const int *active, const
     put(Phi, n, 3, ia, -dt, RG1, 0.0, NULL);
     put(Phi, n, 6, ia, -dt2, RG2, 0.0, NULL);
 
-    /* M = P + Q dt */
-    memcpy(M, P, sizeof(double) * n * n);
+    /* M = P + Q dt and P = Phi M Phi^T on the states in use (R, v, p, active contacts,
+     * biases): an inactive slot (d = 0, zero rows and columns) has an identity row in Phi
+     * and no noise, so it stays zero and is skipped. Compact m x m arrays. */
+    int idx[MAXN], m = 0;
+    for (int i = 0; i < 9; i++) idx[m++] = i;
+    for (int c = 0; c < K; c++)
+        if (active[c])
+            for (int i = 0; i < 3; i++) idx[m++] = 9 + 3 * c + i;
+    const int mb = m;                             /* the group part */
+    for (int i = nb; i < n; i++) idx[m++] = i;
+    for (int a = 0; a < m; a++)
+        for (int b = 0; b < m; b++) M[a * m + b] = P[idx[a] * n + idx[b]];
     static double U[MAXN * 3];
-    memset(U, 0, sizeof(double) * nb * 3);
     U[0] = U[4] = U[8] = 1.0;
+    U[1] = U[2] = U[3] = U[5] = U[6] = U[7] = 0.0;
     skew(v, U + 9);
     skew(p, U + 18);
     for (int c = 0; c < K; c++) skew(d + 3 * c, U + 27 + 9 * c);
     const double qg = gscale * prm[0] * dt;
-    for (int i = 0; i < nb; i++)
-        for (int j = 0; j < nb; j++)
-            M[i * n + j] += qg * (U[3 * i] * U[3 * j] + U[3 * i + 1] * U[3 * j + 1]
-                                  + U[3 * i + 2] * U[3 * j + 2]);
-    for (int i = 0; i < 3; i++) {
-        M[(3 + i) * n + 3 + i] += ascale * prm[1] * dt;
-        M[(ig + i) * n + ig + i] += prm[2] * dt;
-        M[(ia + i) * n + ia + i] += prm[3] * dt;
+    for (int a = 0; a < mb; a++) {
+        const double *ua = U + 3 * idx[a];
+        for (int b = 0; b < mb; b++) {
+            const double *ub = U + 3 * idx[b];
+            M[a * m + b] += qg * (ua[0] * ub[0] + ua[1] * ub[1] + ua[2] * ub[2]);
+        }
     }
-    for (int c = 0; c < K; c++)
-        if (active[c])
-            for (int i = 0; i < 3; i++) M[(9 + 3 * c + i) * n + 9 + 3 * c + i] += prm[4] * dt;
-
-    /* P = Phi M Phi^T over the nonzeros of Phi's rows */
+    for (int a = 0; a < m; a++) {
+        const int i = idx[a];
+        double q = 0.0;
+        if (i >= 3 && i < 6) q = ascale * prm[1] * dt;
+        else if (i >= 9 && i < nb) q = prm[4] * dt;
+        else if (i >= ig && i < ia) q = prm[2] * dt;
+        else if (i >= ia) q = prm[3] * dt;
+        M[a * m + a] += q;
+    }
+    /* T = Phi M by rows (axpy over Phi's nonzeros), then the upper triangle of T Phi^T */
     static int nz[MAXN][MAXN], nnz[MAXN];
-    for (int i = 0; i < n; i++) {
-        nnz[i] = 0;
-        for (int j = 0; j < n; j++)
-            if (Phi[i * n + j] != 0.0) nz[i][nnz[i]++] = j;
+    static double val[MAXN][MAXN];
+    for (int a = 0; a < m; a++) {
+        nnz[a] = 0;
+        for (int b = 0; b < m; b++) {
+            double e = Phi[idx[a] * n + idx[b]];
+            if (e != 0.0) {
+                nz[a][nnz[a]] = b;
+                val[a][nnz[a]++] = e;
+            }
+        }
     }
-    for (int i = 0; i < n; i++)
-        for (int c = 0; c < n; c++) {
-            double s = 0.0;
-            for (int q = 0; q < nnz[i]; q++) s += Phi[i * n + nz[i][q]] * M[nz[i][q] * n + c];
-            T[i * n + c] = s;
+    for (int a = 0; a < m; a++) {
+        double *Ta = T + a * m;
+        for (int c = 0; c < m; c++) Ta[c] = 0.0;
+        for (int q = 0; q < nnz[a]; q++) {
+            const double e = val[a][q], *Mj = M + nz[a][q] * m;
+            for (int c = 0; c < m; c++) Ta[c] += e * Mj[c];
         }
-    for (int i = 0; i < n; i++)
-        for (int l = 0; l < n; l++) {
+    }
+    for (int a = 0; a < m; a++) {
+        const double *Ta = T + a * m;
+        for (int l = a; l < m; l++) {
             double s = 0.0;
-            for (int q = 0; q < nnz[l]; q++) s += T[i * n + nz[l][q]] * Phi[l * n + nz[l][q]];
-            M[i * n + l] = s;
+            for (int q = 0; q < nnz[l]; q++) s += Ta[nz[l][q]] * val[l][q];
+            P[idx[a] * n + idx[l]] = P[idx[l] * n + idx[a]] = s;
         }
-    for (int i = 0; i < n; i++)
-        for (int l = 0; l < n; l++) P[i * n + l] = 0.5 * (M[i * n + l] + M[l * n + i]);
+    }
     memcpy(R, R1, sizeof(double) * 9);
     memcpy(v, v1, sizeof(double) * 3);
     memcpy(p, p1, sizeof(double) * 3);
@@ -233,7 +257,7 @@ int cfmpfc_inekf_correct(int K, double *x, double *P, int k, const int *contacts
     if (K < 1 || K > MAXK || k < 0 || k > K) return -1;
     const int n = 15 + 3 * K, nb = 9 + 3 * K, m = 3 * k;
     double *R = x, *v = x + 9, *p = x + 12, *d = x + 15;
-    static double z[MAXM], HP[MAXM * MAXN], S[MAXM * MAXM], B[9], X[MAXM * MAXN];
+    static double z[MAXM], HP[MAXM * MAXN], S[MAXM * MAXM], B[9];
     static int keep[MAXM];
     for (int j = 0; j < k; j++) {
         double t[3];
@@ -265,36 +289,49 @@ int cfmpfc_inekf_correct(int K, double *x, double *P, int k, const int *contacts
             for (int r = 0; r < 3; r++) keep[mm++] = 3 * j + r;
     }
     if (mm == 0) return 0;
-    /* compress to the accepted rows: S -> S (mm x mm, ld m), HP -> X, z */
+    /* compress to the accepted rows: S -> Sa (mm x mm), z -> za */
     static double Sa[MAXM * MAXM], za[MAXM];
     for (int a = 0; a < mm; a++) {
         za[a] = z[keep[a]];
         for (int b = 0; b < mm; b++) Sa[a * mm + b] = S[keep[a] * m + keep[b]];
-        memcpy(X + a * n, HP + keep[a] * n, sizeof(double) * n);
     }
     if (cholesky(Sa, mm, mm) != 0) return -1;
-    static double col[MAXM];
-    for (int c = 0; c < n; c++) {                 /* X = S^-1 HP, column by column */
-        for (int a = 0; a < mm; a++) col[a] = X[a * n + c];
-        chol_solve(Sa, mm, mm, col);
-        for (int a = 0; a < mm; a++) X[a * n + c] = col[a];
+    /* With S = L L^T: W = L^-1 HP and u = L^-1 z, so K z = W^T u and P -= W^T W. Only the
+     * columns where HP is nonzero take part (the others' updates are zero). */
+    static int cols[MAXN];
+    int ms = 0;
+    for (int c = 0; c < n; c++) {
+        int used = 0;
+        for (int a = 0; a < mm; a++) used |= HP[keep[a] * n + c] != 0.0;
+        if (used) cols[ms++] = c;
+    }
+    static double W[MAXM * MAXN], u[MAXM];
+    for (int a = 0; a < mm; a++) {                /* forward substitution, by rows */
+        const double *h = HP + keep[a] * n;
+        double *Wa = W + a * ms, ua = za[a];
+        for (int b = 0; b < ms; b++) Wa[b] = h[cols[b]];
+        for (int e = 0; e < a; e++) {
+            const double l = Sa[a * mm + e], *We = W + e * ms;
+            for (int b = 0; b < ms; b++) Wa[b] -= l * We[b];
+            ua -= l * u[e];
+        }
+        const double diag = Sa[a * mm + a];
+        for (int b = 0; b < ms; b++) Wa[b] /= diag;
+        u[a] = ua / diag;
     }
     static double delta[MAXN];
-    for (int c = 0; c < n; c++) {
+    memset(delta, 0, sizeof(double) * n);
+    for (int b = 0; b < ms; b++) {
         double s = 0.0;
-        for (int a = 0; a < mm; a++) s += za[a] * X[a * n + c];
-        delta[c] = s;
+        for (int a = 0; a < mm; a++) s += u[a] * W[a * ms + b];
+        delta[cols[b]] = s;
     }
-    for (int i = 0; i < n; i++)                   /* P -= X^T HP, symmetrised */
-        for (int l = i; l < n; l++) {
-            double s1 = 0.0, s2 = 0.0;
-            for (int a = 0; a < mm; a++) {
-                const double *h = HP + keep[a] * n;
-                s1 += X[a * n + i] * h[l];
-                s2 += X[a * n + l] * h[i];
-            }
-            double val = 0.5 * ((P[i * n + l] - s1) + (P[l * n + i] - s2));
-            P[i * n + l] = P[l * n + i] = val;
+    for (int i = 0; i < ms; i++)                  /* P -= W^T W, symmetric */
+        for (int l = i; l < ms; l++) {
+            double s = 0.0;
+            for (int a = 0; a < mm; a++) s += W[a * ms + i] * W[a * ms + l];
+            const double val = P[cols[i] * n + cols[l]] - s;
+            P[cols[i] * n + cols[l]] = P[cols[l] * n + cols[i]] = val;
         }
     /* X <- exp(delta) X, biases added */
     double G0[9], G1[9], G2[9], Rn[9], t1[3], t2[3];
