@@ -60,10 +60,11 @@ class CfmpfcWalkerSettings:
     gains: TrackingGains = field(default_factory=TrackingGains)
     far_rad: float = 0.35
     deflection_hz: float = 4.0
-    foot_margin_x: float = 0.08             # erosion in x of a side facing a riser [m]
+    foot_margin_x: float = 0.14             # erosion in x of a front side facing a riser [m]
+    foot_margin_back: float = 0.20          # ... of a back side below one (stepping down)
     foot_margin_open: float = 0.05          # ... of any other side (toe point on the edge)
     swing_margin: float = 0.03
-    swing_margin_behind: float = 0.07
+    swing_margin_behind: float = 0.12
     max_expired_s: float = 0.2
     max_bad_s: float = 0.02
     decay_s: float = 0.05
@@ -81,7 +82,8 @@ class CfmpfcWalkerSettings:
             raise ValueError(f"CfmpfcWalkerSettings.iterations: expected an int in [1, 20], "
                              f"got {self.iterations!r}")
         for name in ("rate_hz", "far_rad", "deflection_hz", "max_expired_s", "max_bad_s",
-                     "decay_s", "foot_margin_x", "foot_margin_open", "swing_margin",
+                     "decay_s", "foot_margin_x", "foot_margin_back", "foot_margin_open",
+                     "swing_margin",
                      "swing_margin_behind"):
             x, low = getattr(self, name), 0.0 if "margin" in name else 1e-12
             if not (isinstance(x, (int, float)) and math.isfinite(x) and x >= low):
@@ -104,14 +106,19 @@ class PlanInForce:
     status: str
 
 
-def foot_centre_footholds(footholds, riser: float, open_: float | None = None):
+def foot_centre_footholds(footholds, riser: float, open_: float | None = None,
+                          back: float | None = None):
     """The footholds eroded along x for the foot's centre (``walking.heading_footholds``
     in the world frame): the planner constrains the toe-heel midpoint, and a blade foot
-    walking forward reaches half its length ahead of and behind it. A side facing a higher
-    foothold (a riser) is eroded by ``riser``, so the toe (or the heel, stepping down)
-    does not hit the face; any other side by ``open_`` (default ``riser``), so the toe and
-    heel points stay on the surface the plan puts its contact forces on. Footholds shorter
-    than that vanish. Anything that is not a set of footholds passes through unchanged
+    walking forward reaches half its length ahead of and behind it. A front side facing a
+    higher foothold (a riser) is eroded by ``riser``, so the toe does not hit the face and
+    the next swing has room to rise before it (with 8 cm the toe of the foot before the
+    30 cm block stood 3 cm from its face, and the swing toe met the face); a
+    back side below one by ``back`` (default ``riser``): stepping down, the heel is 9 cm
+    behind the centre and the tarsus slopes up and back from it (with 8 cm the stance
+    tarsus met the 20 cm block's face after the step down; 14 cm still touched it); any
+    other side by ``open_`` (default ``riser``), so the toe and heel points stay on the
+    surface the plan puts its contact forces on. Footholds shorter than that vanish. Anything that is not a set of footholds passes through unchanged
     (the planner reports it)."""
     from cfmpfc.control.walking import heading_footholds
     from cfmpfc.terrain import ConvexFoothold
@@ -122,7 +129,8 @@ def foot_centre_footholds(footholds, riser: float, open_: float | None = None):
     if not items or not all(isinstance(f, ConvexFoothold) for f in items):
         return footholds
     o = riser if open_ is None else open_
-    return heading_footholds(items, np.eye(3), riser=(riser, riser), open_=(o, o))
+    b = riser if back is None else back
+    return heading_footholds(items, np.eye(3), riser=(riser, b), open_=(o, o))
 
 
 def grown_clearance_query(terrain, margin: float, behind: float = 0.0):
@@ -294,8 +302,9 @@ class CfmpfcWalker:
             qf, vf = q, v
         if meas.footholds is not self._footholds_in:      # eroded once per new set
             self._footholds_in = meas.footholds
-            self._footholds = foot_centre_footholds(meas.footholds, self.settings.foot_margin_x,
-                                                    self.settings.foot_margin_open)
+            s = self.settings
+            self._footholds = foot_centre_footholds(meas.footholds, s.foot_margin_x,
+                                                    s.foot_margin_open, s.foot_margin_back)
         try:
             tick = self.planner.step(tw, qf, vf, self._footholds, self.settings.iterations)
         except Exception as exc:  # noqa: BLE001 - CfMpfc never raises; a stand-in might

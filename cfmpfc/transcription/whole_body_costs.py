@@ -12,6 +12,11 @@ Gauss-Newton Hessian R'R is exact for them.
   stands in for the footstep variables of the cascaded problem (8.20), without which
   nothing in the whole-body cost asks for a stride: with the thesis cost alone the gait
   walks at about 75 % of the commanded speed.
+- one more not in 8.15, on the same rows: while a foot swings, its y row holds a hinge
+  ``|max(0, min_separation - side (y_swing - y_stance))|^2`` on the toe-heel midpoints
+  (``CostWeights.separation``). Nothing else in 8.15 keeps the legs apart, and hip roll
+  is nearly free (Q_q 0.01): approaching the 20 cm block's far edge the plans swung the
+  foot across the stance foot's line (6 cm past it) and the tarsus met the edge.
 """
 from __future__ import annotations
 
@@ -54,13 +59,16 @@ class CostTerms:
         self.r_swing = res.add(4 * K, np.concatenate(rr), np.concatenate(rc))
         self._swing_gather = np.concatenate([(4 * j + i) * nv + self._pos_cols[i]
                                              for j in range(K) for i in range(4)])
-        foot_cols = [np.union1d(self._pos_cols[2 * f], self._pos_cols[2 * f + 1]) for f in range(2)]
-        rr = [np.full(len(foot_cols[f]), 4 * j + 2 * f + a) for j in range(K) for f in range(2)
+        # x rows: the foot's own columns; y rows also carry the separation from the other foot
+        own = [np.union1d(self._pos_cols[2 * f], self._pos_cols[2 * f + 1]) for f in range(2)]
+        both = np.union1d(own[0], own[1])
+        foot_cols = [[own[f], both] for f in range(2)]
+        rr = [np.full(len(foot_cols[f][a]), 4 * j + 2 * f + a) for j in range(K) for f in range(2)
               for a in range(2)]
-        rc = [L.DQ[j + 1][foot_cols[f]] for j in range(K) for f in range(2) for a in range(2)]
+        rc = [L.DQ[j + 1][foot_cols[f][a]] for j in range(K) for f in range(2) for a in range(2)]
         self.r_foot = res.add(4 * K, np.concatenate(rr), np.concatenate(rc))
-        self._foot_gather = np.concatenate([(4 * j + 2 * f + a) * nv + foot_cols[f] for j in range(K)
-                                            for f in range(2) for a in range(2)])
+        self._foot_gather = np.concatenate([(4 * j + 2 * f + a) * nv + foot_cols[f][a]
+                                            for j in range(K) for f in range(2) for a in range(2)])
         # dense scatter of the kin Jacobian's position rows: buffer index -> (j, i, axis, col)
         sel = (kr >= POS0) & (kc < nv)
         self._kin_pos_src = (np.arange(kin.knots)[:, None] * len(kr) + np.flatnonzero(sel)[None]).ravel()
@@ -123,6 +131,9 @@ class CostTerms:
             target[:, f] = base[1:, :2] + stride + np.array([0.0, side * half])
         self._foot_target = target.ravel()
         self._s_foot = np.repeat(np.where(td, np.sqrt(2 * w.foothold), 0.0), 2, 1).ravel()
+        # lateral separation on the y rows of a swinging foot's knots (never a touchdown knot)
+        swinging_foot = ~contact[1:, [0, 2]]
+        self._s_sep = np.where(swinging_foot, np.sqrt(2 * wk[1:, None] * w.separation), 0.0)
 
     def _cost_evaluate(self, call, z, Q, V, kin_values, kin_jac, out, derivatives: bool) -> None:
         K, nv = self.K, self.nv
@@ -137,7 +148,12 @@ class CostTerms:
         sw = self._s_swing.ravel() * (psi > 0)
         r[self.r_swing[0]] = sw * psi
         mid = pos.reshape(K, 2, 2, 3).mean(2)[..., :2].ravel()             # toe-heel midpoints
-        r[self.r_foot[0]] = self._s_foot * (mid - self._foot_target)
+        rf = (self._s_foot * (mid - self._foot_target)).reshape(K, 2, 2)
+        m = mid.reshape(K, 2, 2)
+        hinge = self.settings.min_separation - (m[:, 0, 1] - m[:, 1, 1])      # (K,)
+        self._sep = np.where(hinge[:, None] > 0, self._s_sep, 0.0)            # (K, foot)
+        rf[:, :, 1] = np.where(self._s_sep > 0, self._sep * hinge[:, None], rf[:, :, 1])
+        r[self.r_foot[0]] = rf.ravel()
         if not derivatives:
             return
         R[self.r_cost[1]] = cj
@@ -147,7 +163,11 @@ class CostTerms:
         rows = -(sw[:, None] * np.einsum("pa,pav->pv", grad, Jp.reshape(K * 4, 3, nv)))
         R[self.r_swing[1]] = rows.ravel()[self._swing_gather]
         Jm = Jp.reshape(K, 2, 2, 3, nv).mean(2)[:, :, :2]                   # (K, foot, xy, nv)
-        R[self.r_foot[1]] = (self._s_foot[:, None] * Jm.reshape(K * 4, nv)).ravel()[self._foot_gather]
+        Jf = self._s_foot.reshape(K, 2, 2, 1) * Jm
+        # d(hinge) = -(J_left,y - J_right,y)
+        Jsep = -self._sep[..., None] * (Jm[:, 0, 1] - Jm[:, 1, 1])[:, None, :]
+        Jf[:, :, 1] = np.where(self._s_sep[..., None] > 0, Jsep, Jf[:, :, 1])
+        R[self.r_foot[1]] = Jf.reshape(K * 4, nv).ravel()[self._foot_gather]
 
 
 __all__ = ["CostTerms", "cost_expression"]

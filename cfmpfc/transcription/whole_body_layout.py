@@ -52,12 +52,13 @@ class CostWeights:
     v_T: tuple = (1.0, 1.0, 1.0, 4.0, 4.0, 2.0) + (1.0,) * 12
     swing: float = 4000.0           # Q_psi, table D.1
     foothold: float = 0.0           # touchdown target (not in 8.15; see WholeBodyNlp)
+    separation: float = 1e4         # swing foot's lateral gap to the stance foot (not in 8.15)
 
     def __post_init__(self):
         for name, n in (("q", 19), ("quat", 3), ("v", 18), ("lam", 14), ("u", 10),
                         ("q_T", 19), ("quat_T", 3), ("v_T", 18)):
             object.__setattr__(self, name, _weights(f"CostWeights.{name}", getattr(self, name), n))
-        for name in ("swing", "foothold"):
+        for name in ("swing", "foothold", "separation"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
                 raise ValueError(f"CostWeights.{name}: expected >= 0, got {v!r}")
@@ -75,6 +76,7 @@ class WholeBodySettings:
     velocity: tuple = (0.5, 0.0)       # desired pelvis velocity (x, y) [m/s]
     swing_height: float = 0.08         # peak of phi_des over a swing [m]
     swing_decay: float = 0.8           # alpha_k = swing_decay ** k
+    min_separation: float = 0.12       # lateral gap the swing foot keeps on its side [m]
     gait: GaitSettings = field(default_factory=GaitSettings)
     weights: CostWeights = field(default_factory=CostWeights)
     codegen: CodegenSettings = field(
@@ -91,6 +93,10 @@ class WholeBodySettings:
                 raise ValueError(f"WholeBodySettings.{name}: expected > 0, got {v!r}")
         if self.swing_decay > 1:
             raise ValueError(f"WholeBodySettings.swing_decay: expected <= 1, got {self.swing_decay}")
+        if not (isinstance(self.min_separation, (int, float)) and np.isfinite(self.min_separation)
+                and 0 <= self.min_separation < 0.5):
+            raise ValueError(f"WholeBodySettings.min_separation: expected [0, 0.5) m, got "
+                             f"{self.min_separation!r}")
         if not (np.isfinite(self.swing_height) and 0 <= self.swing_height < 0.5):
             raise ValueError(f"WholeBodySettings.swing_height: expected [0, 0.5) m, got {self.swing_height!r}")
         vel = np.asarray(self.velocity, float)

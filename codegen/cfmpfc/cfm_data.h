@@ -5,7 +5,7 @@
 
 #include "cfmpfc_cassie.h"
 
-#define CFM_LAYOUT_HASH "8d9f7ba37a0568353dd32423"
+#define CFM_LAYOUT_HASH "3a5b319819129c9562b1f6e2"
 #define CFM_VERSION 1
 #define CFM_K 16
 #define CFM_NT 3
@@ -19,10 +19,10 @@
 #define CFM_N_STEP 890
 #define CFM_N_RES 1076
 #define CFM_N_CON 1459
-#define CFM_NNZ_R 2854
+#define CFM_NNZ_R 3046
 #define CFM_NNZ_C 19253
-#define CFM_NNZ_P 2786
-#define CFM_N_GN 11866
+#define CFM_NNZ_P 3362
+#define CFM_N_GN 14842
 #define CFM_SLOTS 8
 #define CFM_M_ROWS 12
 #define CFM_N_MEMBER 36
@@ -87,6 +87,8 @@
 #define CFM_SWING_DECAY (0.8)
 #define CFM_W_SWING (4000.0)
 #define CFM_W_FOOTHOLD (0.0)
+#define CFM_W_SEPARATION (10000.0)
+#define CFM_MIN_SEPARATION (0.12)
 #define CFM_VX (0.5)
 #define CFM_VY (0.0)
 #define CFM_ALIP_OMEGA (3.445709193271315)
@@ -122,22 +124,22 @@ extern const int cfm_r_alip[8];
 extern const int cfm_r_step[12];
 #define CFM_C_S2S_LEN 4
 extern const int cfm_c_s2s[4];
-#define CFM_RES_ROWS_LEN 2854
-extern const int cfm_res_rows[2854];
-#define CFM_RES_COLS_LEN 2854
-extern const int cfm_res_cols[2854];
-#define CFM_GN_E1_LEN 11866
-extern const int cfm_gn_e1[11866];
-#define CFM_GN_E2_LEN 11866
-extern const int cfm_gn_e2[11866];
-#define CFM_GN_TARGET_LEN 11866
-extern const int cfm_gn_target[11866];
+#define CFM_RES_ROWS_LEN 3046
+extern const int cfm_res_rows[3046];
+#define CFM_RES_COLS_LEN 3046
+extern const int cfm_res_cols[3046];
+#define CFM_GN_E1_LEN 14842
+extern const int cfm_gn_e1[14842];
+#define CFM_GN_E2_LEN 14842
+extern const int cfm_gn_e2[14842];
+#define CFM_GN_TARGET_LEN 14842
+extern const int cfm_gn_target[14842];
 #define CFM_GN_DIAG_LEN 890
 extern const int cfm_gn_diag[890];
 #define CFM_P_INDPTR_LEN 891
 extern const int cfm_P_indptr[891];
-#define CFM_P_INDICES_LEN 2786
-extern const int cfm_P_indices[2786];
+#define CFM_P_INDICES_LEN 3362
+extern const int cfm_P_indices[3362];
 #define CFM_A_INDPTR_LEN 891
 extern const int cfm_A_indptr[891];
 #define CFM_A_INDICES_LEN 19253
@@ -164,8 +166,8 @@ extern const int cfm_kin_pos_src[2304];
 extern const int cfm_kin_pos_dst[2304];
 #define CFM_SWING_GATHER_LEN 768
 extern const int cfm_swing_gather[768];
-#define CFM_FOOT_GATHER_LEN 768
-extern const int cfm_foot_gather[768];
+#define CFM_FOOT_GATHER_LEN 960
+extern const int cfm_foot_gather[960];
 #define CFM_DUAL_SRC_LEN 1280
 extern const int cfm_dual_src[1280];
 #define CFM_FRIC_VALS_LEN 9

@@ -52,6 +52,7 @@ struct cfm_solver {
   double wo[(CFM_K + 1) * 3], wq[(CFM_K + 1) * CFM_NQ], wv[(CFM_K + 1) * CFM_NV];
   double lin_ref[CFM_NLIN], lin_s[CFM_NLIN];
   double phi_des[4 * CFM_K], s_swing[4 * CFM_K], foot_target[4 * CFM_K], s_foot[4 * CFM_K];
+  double s_sep[2 * CFM_K], sep[2 * CFM_K];  /* lateral separation weight, active weight */
   double fric_slope[4 * CFM_K], fric_C[9 * 4 * CFM_K];
   double wb_lo[CFM_N_CON_WB], wb_hi[CFM_N_CON_WB];
   int stance_foot, step;

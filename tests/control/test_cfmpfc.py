@@ -155,12 +155,10 @@ def test_rollout_lands_footsteps_inside_stepping_stones(cassie, settings):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("height", [0.20, 0.25, pytest.param(0.30, marks=pytest.mark.xfail(
-    strict=True, reason="known defect since the 33.3 kg model (rods lumped, knee springs "
-    "added): going down the 30 cm block the RTI plan's right hip roll knots pass the joint "
-    "limit (0.31 > 0.26 rad at t = 3.75 s, OSQP 20 + 20 iterations; 2 iterations per tick "
-    "fail earlier; HPIPM fails numerically at t = 2.25 s). Remove the mark when it passes."))])
+@pytest.mark.parametrize("height", [0.20, 0.25, 0.30])
 def test_rollout_clears_block_edges_and_steps_up_and_down(cassie, settings, height):
+    """(The 30 cm block failed here, the plan's hip roll past its limit going down, until
+    the swing foot kept its lateral gap from the stance foot: CostWeights.separation.)"""
     terrain = T.blocks(height, block_length=0.6)
     ctl, ticks = rollout(cassie, terrain, settings, 0.1, 6.0)
     dist = TerrainDistance(terrain)

@@ -60,13 +60,16 @@ def dense(structure, vals):
 def test_settings_validate_and_name_the_field():
     for kw, field in (({"knots": 1}, "knots"), ({"torque_knots": 40}, "torque_knots"),
                       ({"mu": -0.1}, "mu"), ({"swing_decay": 1.5}, "swing_decay"),
-                      ({"velocity": (0.5,)}, "velocity"), ({"swing_height": 0.9}, "swing_height")):
+                      ({"velocity": (0.5,)}, "velocity"), ({"swing_height": 0.9}, "swing_height"),
+                      ({"min_separation": -0.1}, "min_separation")):
         with pytest.raises(ValueError, match=field):
             WholeBodySettings(**kw)
     with pytest.raises(ValueError, match="CostWeights.q"):
         CostWeights(q=(1.0,) * 18)
     with pytest.raises(ValueError, match="CostWeights.foothold"):
         CostWeights(foothold=-1.0)
+    with pytest.raises(ValueError, match="CostWeights.separation"):
+        CostWeights(separation=float("nan"))
 
 
 def test_problem_layout(nlp, cassie):
@@ -257,3 +260,45 @@ def test_infeasible_qp_gives_a_status(cassie, functions, settings):
     assert tick.status == "solver_failed", tick.message
     assert tick.sqp is not None and tick.sqp.status is SqpStatus.QP_FAILED
     assert tick.plan is None and not tick.used_previous_plan
+
+
+def test_swing_foot_keeps_its_lateral_gap_from_the_stance_foot(nlp, cassie):
+    """The separation hinge on a swinging foot's y row: its value from Pinocchio's foot
+    points, zero where the gap is wide enough, and its Jacobian (both feet's columns)
+    equal to central differences."""
+    standing_start(nlp, t=0.3)
+    z = nlp.reference_guess()
+    K, s = nlp.K, nlp.structure
+    Q = z[nlp.zs[0]].reshape(K + 1, cassie.nq)
+    swinging = ~nlp.contact[1:, [0, 2]]                        # (K, foot) at knots 1..K
+    assert swinging.any() and not swinging.all()
+    sw_foot = int(np.flatnonzero(swinging.any(0))[0])
+    roll = cassie.q_index(("left", "right")[sw_foot] + "_hip_roll")
+    for k in range(1, K + 1):                                  # swing leg adducted: feet close
+        Q[k, roll] += -0.2 if sw_foot == 0 else 0.2
+    vals = NlpValues.allocate(s)
+    nlp.evaluate(z, vals, True)
+    w, gap_min = nlp.settings.weights.separation, nlp.settings.min_separation
+    wk = np.r_[nlp.h[0] / 2, (nlp.h[:-1] + nlp.h[1:]) / 2, nlp.h[-1] / 2]
+    y_rows = vals.r[nlp.r_foot[0]].reshape(K, 2, 2)[:, :, 1]
+    active = 0
+    for j in range(K):
+        mid = cassie.contact_positions(Q[j + 1]).reshape(2, 2, 3).mean(1)
+        hinge = gap_min - (mid[0, 1] - mid[1, 1])
+        for f in range(2):
+            want = np.sqrt(2 * wk[j + 1] * w) * max(hinge, 0.0) if swinging[j, f] else 0.0
+            assert y_rows[j, f] == pytest.approx(want, rel=1e-9, abs=1e-12), (j, f)
+            active += swinging[j, f] and hinge > 0
+    assert active >= 3                                           # the test exercises the hinge
+    R, _ = dense(s, vals)
+    rows = np.arange(s.n_res)[nlp.r_foot[0]].reshape(K, 2, 2)[:, :, 1][swinging]
+    plus, minus = NlpValues.allocate(s), NlpValues.allocate(s)
+    eps = 1e-6
+    Rf = np.zeros((len(rows), s.n_step))
+    for c in range(s.n_step):
+        e = np.zeros(s.n_step)
+        e[c] = eps
+        nlp.evaluate(nlp.retract(z, e), plus, False)
+        nlp.evaluate(nlp.retract(z, -e), minus, False)
+        Rf[:, c] = (plus.r[rows] - minus.r[rows]) / (2 * eps)
+    assert np.abs(R[rows] - Rf).max() <= 1e-6 * max(1.0, np.abs(Rf).max())

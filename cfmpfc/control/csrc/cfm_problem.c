@@ -203,6 +203,7 @@ static void cost_update(cfm_solver *s) {              /* CostTerms._cost_update 
       s->foot_target[4 * j + 2 * f] = base[3 * (j + 1)] + stride[0] + 0.0;
       s->foot_target[4 * j + 2 * f + 1] = base[3 * (j + 1) + 1] + stride[1] + side * half;
       s->s_foot[4 * j + 2 * f] = s->s_foot[4 * j + 2 * f + 1] = sf;
+      s->s_sep[2 * j + f] = s->contact[4 * (j + 1) + i] ? 0.0 : sqrt(2 * wk[j + 1] * CFM_W_SEPARATION);
     }
   }
 }
@@ -351,6 +352,14 @@ int cfm_evaluate(cfm_solver *s, const double *z, cfm_values *out, int der) {
         double mid = (pos[12 * j + 6 * f + a] + pos[12 * j + 6 * f + 3 + a]) / 2;
         r[B(R_FOOT, 0) + i] = s->s_foot[i] * (mid - s->foot_target[i]);
       }
+  for (int j = 0; j < K; ++j) {   /* lateral separation on a swinging foot's y row */
+    const double *pj = pos + 12 * j;
+    double hinge = CFM_MIN_SEPARATION - ((pj[1] + pj[4]) - (pj[7] + pj[10])) / 2;
+    for (int f = 0; f < 2; ++f) {
+      s->sep[2 * j + f] = hinge > 0 ? s->s_sep[2 * j + f] : 0.0;
+      if (s->s_sep[2 * j + f] > 0) r[B(R_FOOT, 0) + 4 * j + 2 * f + 1] = s->sep[2 * j + f] * hinge;
+    }
+  }
   if (der) {
     for (int i = 0; i < CFM_NLIN; ++i) R[B(R_LIN, 2) + i] = s->lin_s[i];
     memset(s->Jp, 0, sizeof(s->Jp));
@@ -364,7 +373,12 @@ int cfm_evaluate(cfm_solver *s, const double *z, cfm_values *out, int der) {
       int idx = cfm_foot_gather[i], row = idx / nv, col = idx % nv;   /* row = 4 j + 2 f + a */
       int j = row / 4, f = (row % 4) / 2, a = row % 2;
       const double *J0 = s->Jp + nv * (3 * (4 * j + 2 * f) + a), *J1 = s->Jp + nv * (3 * (4 * j + 2 * f + 1) + a);
-      R[B(R_FOOT, 2) + i] = s->s_foot[row] * ((J0[col] + J1[col]) / 2);
+      if (a == 1 && s->s_sep[2 * j + f] > 0) {   /* -(J_left,y - J_right,y) */
+        const double *L0 = s->Jp + nv * (3 * (4 * j) + 1), *L1 = s->Jp + nv * (3 * (4 * j + 1) + 1);
+        const double *R0 = s->Jp + nv * (3 * (4 * j + 2) + 1), *R1 = s->Jp + nv * (3 * (4 * j + 3) + 1);
+        R[B(R_FOOT, 2) + i] = -s->sep[2 * j + f] * ((L0[col] + L1[col]) - (R0[col] + R1[col])) / 2;
+      } else
+        R[B(R_FOOT, 2) + i] = s->s_foot[row] * ((J0[col] + J1[col]) / 2);
     }
   }
   /* dynamics (DynamicsRows._dynamics_evaluate) */
