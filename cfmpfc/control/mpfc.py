@@ -38,10 +38,27 @@ class ControllerSettings:
     admm_iterations: int = 0
     admm_rho: float = 0.1
     admm_weight: tuple = (0.3, 1.0, 0.3)  # W^T W of eq. 8.9
+    # A solve budget for solver "miqp" (our branch and bound), as a real-time user gives
+    # Gurobi its NodeLimit / TimeLimit: when spent, the best incumbent found is the plan
+    # (counted in ``stats["budget_limited"]``), and without one the tick falls back. None
+    # (both): the exact search of BnbSettings' defaults, whose node cap is only a safety
+    # net -- hitting it falls back, as it always did.
+    miqp_max_nodes: int | None = None     # nodes (deterministic: the choice for sweeps)
+    miqp_time_limit: float | None = None  # seconds of wall clock
 
     def __post_init__(self):
         if self.solver not in SOLVERS:
             raise ValueError(f"solver: expected one of {sorted(SOLVERS)}, got {self.solver!r}")
+        n = self.miqp_max_nodes
+        if n is not None and not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
+            raise ValueError(f"miqp_max_nodes: expected None or an integer >= 1, got {n!r}")
+        t = self.miqp_time_limit
+        if t is not None and not (isinstance(t, (int, float)) and not isinstance(t, bool)
+                                  and np.isfinite(t) and t > 0):
+            raise ValueError(f"miqp_time_limit: expected None or a finite number of seconds > 0, got {t!r}")
+        if self.miqp_budget and self.solver != "miqp":
+            raise ValueError(f"miqp_max_nodes / miqp_time_limit: a budget of solver 'miqp' only, "
+                             f"solver is {self.solver!r}")
         if not (isinstance(self.admm_iterations, int) and self.admm_iterations >= 0):
             raise ValueError(f"admm_iterations: expected an integer >= 0, got {self.admm_iterations!r}")
         if not self.admm_rho > 0:
@@ -49,6 +66,11 @@ class ControllerSettings:
         w = np.asarray(self.admm_weight, float)
         if w.shape != (3,) or np.any(w <= 0):
             raise ValueError(f"admm_weight: expected 3 positive numbers, got {self.admm_weight!r}")
+
+    @property
+    def miqp_budget(self) -> bool:
+        """A node or time budget is set: a budget-limited incumbent is a plan."""
+        return self.miqp_max_nodes is not None or self.miqp_time_limit is not None
 
 
 @dataclass
@@ -78,7 +100,10 @@ class MpfcController:
         self._last: MpfcOutput | None = None
         self._last_t = 0.0
         self._pruned: tuple | None = None
-        self.stats = {"solves": 0, "fallbacks": 0, "crossover_relaxed": 0, "statuses": {}}
+        # budget_limited: ticks whose plan is a budget-limited incumbent (miqp_max_nodes,
+        # miqp_time_limit); they also count as SOLVED in statuses
+        self.stats = {"solves": 0, "fallbacks": 0, "crossover_relaxed": 0, "budget_limited": 0,
+                      "statuses": {}}
         self.record_problems = False
         self.recorded: list = []
 
@@ -150,8 +175,13 @@ class MpfcController:
             return self._fallback(t, MpfcStatus.SOLVE_FAILED, "solver found no solution", elapsed)
         z = self.problem.expand(result.x)
         steps = self.problem.footsteps(z)
+        detail = ""
+        if getattr(result, "budget_limited", False):
+            self.stats["budget_limited"] += 1
+            detail = f"{result.status.value}: incumbent after {result.nodes} nodes"
         out = MpfcOutput(steps[0].copy(), float(z[self.problem.layout.T]),
-                         float(z[self.problem.layout.u]), MpfcStatus.SOLVED, False, steps, elapsed)
+                         float(z[self.problem.layout.u]), MpfcStatus.SOLVED, False, steps, elapsed,
+                         detail)
         self._last, self._last_t = out, t
         return self._report(out, t)
 
@@ -220,12 +250,18 @@ def _make_solver(settings: ControllerSettings):
             result = admm.solve(footstep_projector(tick.footholds, tick.p_stance[2], W))
             return result if result.status is miqp.MiqpStatus.SOLVED else None
         return solve_admm
-    solver = miqp.make_miqp_solver(SOLVERS[name])
+    budget = settings.miqp_budget
+    bnb = miqp.BnbSettings(max_nodes=settings.miqp_max_nodes or miqp.BnbSettings.max_nodes,
+                           time_limit=settings.miqp_time_limit) if budget else None
+    solver = miqp.make_miqp_solver(SOLVERS[name], bnb)
     if not solver.available():
         raise ValueError(f"solver: {name!r} is not installed here")
+    S = miqp.MiqpStatus
+    accepted = (S.OPTIMAL, S.NODE_LIMIT, S.TIME_LIMIT) if budget else (S.OPTIMAL,)
 
     def solve_miqp(data, tick):
         solver.setup(data)
         result = solver.solve()
-        return result if result.status is miqp.MiqpStatus.OPTIMAL else None
+        # a budget-limited result without an incumbent has x None: the caller falls back
+        return result if result.status in accepted else None
     return solve_miqp

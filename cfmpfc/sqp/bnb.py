@@ -36,7 +36,8 @@ class BnbSettings:
     rel_gap: float = 1e-8        # prune when bound >= incumbent - (abs_gap + rel_gap |incumbent|)
     abs_gap: float = 1e-10
     feas_tol: float = 1e-9       # a relaxed group within this of a region counts as inside
-    max_nodes: int = 100000
+    max_nodes: int = 100000      # node budget (deterministic); spent: NODE_LIMIT with the incumbent
+    time_limit: float | None = None  # wall-clock budget in seconds (None: none); spent: TIME_LIMIT
     condense: bool = True        # eliminate equality rows once at setup
     metric_bounds: bool = True   # prune children by the quadratic-growth bound
     flat_reg: float = 1e-9       # curvature added on flat, linear-term-free directions (x max eig)
@@ -47,8 +48,13 @@ class BnbSettings:
             v = getattr(self, nm)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
                 raise ValueError(f"BnbSettings.{nm} must be finite and >= 0, got {v!r}")
-        if not (isinstance(self.max_nodes, int) and self.max_nodes >= 1):
-            raise ValueError("BnbSettings.max_nodes must be an int >= 1")
+        if not (isinstance(self.max_nodes, int) and not isinstance(self.max_nodes, bool)
+                and self.max_nodes >= 1):
+            raise ValueError(f"BnbSettings.max_nodes must be an int >= 1, got {self.max_nodes!r}")
+        t = self.time_limit
+        if t is not None and not (isinstance(t, (int, float)) and not isinstance(t, bool)
+                                  and np.isfinite(t) and t > 0):
+            raise ValueError(f"BnbSettings.time_limit must be None or finite and > 0 seconds, got {t!r}")
 
 
 @dataclass(eq=False)
@@ -433,13 +439,19 @@ class BranchAndBound:
                 heapq.heappush(heap, (lb[i], next(counter), a[:g] + (i,) + a[g + 1:]))
 
         expand((-1,) * G, v, J, reg, inc)
-        limited = False
+        # the budget stops the search between nodes (the root and the first incumbent are
+        # always solved); best first, the popped bound is the least open one
+        limited, bound = None, np.inf
+        deadline = None if s.time_limit is None else t0 + s.time_limit
         while heap:
             lb, _, a = heapq.heappop(heap)
             if lb >= cut:
                 break
             if nodes >= s.max_nodes:
-                limited = True
+                limited, bound = MiqpStatus.NODE_LIMIT, lb
+                break
+            if deadline is not None and time.perf_counter() >= deadline:
+                limited, bound = MiqpStatus.TIME_LIMIT, lb
                 break
             st, v, Jn = red.solve_node(a, tol)
             nodes += 1
@@ -456,11 +468,18 @@ class BranchAndBound:
                 continue
             expand(a, v, Jn, *red.point(v))
         if best_v is None:
-            status = MiqpStatus.NODE_LIMIT if limited else (
-                MiqpStatus.NUMERICAL_ERROR if self._failed else MiqpStatus.INFEASIBLE)
-            return self._counted(failed_result(status, "no feasible assignment", self.name, t0, nodes, qps))
-        status = MiqpStatus.NODE_LIMIT if limited else MiqpStatus.OPTIMAL
-        return self._finish(status, best_v, best_a, nodes, qps, t0, t_root)
+            status = limited or (MiqpStatus.NUMERICAL_ERROR if self._failed else MiqpStatus.INFEASIBLE)
+            msg = "budget spent before a feasible assignment" if limited else "no feasible assignment"
+            r = failed_result(status, msg, self.name, t0, nodes, qps)
+            return self._counted(dataclasses.replace(r, bound=bound if limited and not self._failed
+                                                     else np.nan))
+        r = self._finish(limited or MiqpStatus.OPTIMAL, best_v, best_a, nodes, qps, t0, t_root)
+        if limited:
+            # a failed node's subtree is unexplored: its bound is unknown, so is the global one
+            lower = min(bound, cut) if not self._failed else np.nan
+            r = dataclasses.replace(r, bound=lower, message=r.message or
+                                    f"{limited.value}: incumbent after {nodes} nodes")
+        return r
 
     def _enumerate(self):
         red, nodes, best = self._red, 0, (np.inf, None, None)

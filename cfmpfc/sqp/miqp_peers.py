@@ -267,17 +267,21 @@ class GurobiMiqp:
         t1 = time.perf_counter()
         timings = {"setup": self._setup_time, "solve": t1 - t0, "runtime": m.Runtime, "total": t1 - t0}
         S = gp.GRB.Status
-        if m.Status in (S.INFEASIBLE, S.INF_OR_UNBD) or (m.Status == S.TIME_LIMIT and m.SolCount == 0):
-            st = MiqpStatus.INFEASIBLE if m.Status != S.TIME_LIMIT else MiqpStatus.NODE_LIMIT
+        # Gurobi's budget statuses map to ours; with a solution, x is its incumbent
+        limits = {S.TIME_LIMIT: MiqpStatus.TIME_LIMIT, S.NODE_LIMIT: MiqpStatus.NODE_LIMIT}
+        if m.Status in (S.INFEASIBLE, S.INF_OR_UNBD) or (m.Status in limits and m.SolCount == 0):
+            st = limits.get(m.Status, MiqpStatus.INFEASIBLE)
             return MiqpResult(st, None, np.inf, None, int(m.NodeCount), 0, timings, self.name)
         if m.SolCount == 0:
             return MiqpResult(MiqpStatus.NUMERICAL_ERROR, None, np.inf, None, 0, 0, timings, self.name,
                               f"gurobi status {m.Status}")
         x = np.array(gm.x.X)
         mu = np.array(gm.mu.X) if gm.nb else np.zeros(0)
-        st = MiqpStatus.OPTIMAL if m.Status == S.OPTIMAL else MiqpStatus.NODE_LIMIT
+        # any other stop with a solution (SUBOPTIMAL, INTERRUPTED, ...): feasible, not certified
+        st = MiqpStatus.OPTIMAL if m.Status == S.OPTIMAL else limits.get(m.Status, MiqpStatus.SOLVED)
+        bound = float(m.ObjBound) if st in limits.values() else float("nan")
         return MiqpResult(st, x, self.problem.objective(x), _assignment_from_mu(self.problem, mu),
-                          int(m.NodeCount), 0, timings, self.name)
+                          int(m.NodeCount), 0, timings, self.name, bound=bound)
 
 
 class DaqpBnb:

@@ -201,10 +201,15 @@ class MiqpStatus(enum.Enum):
     SOLVED = "solved"            # feasible, not certified (local solvers such as ADMM)
     INFEASIBLE = "infeasible"
     UNBOUNDED = "unbounded"
-    NODE_LIMIT = "node_limit"
+    NODE_LIMIT = "node_limit"    # node budget spent: x is the best incumbent, if any was found
+    TIME_LIMIT = "time_limit"    # wall-clock budget spent: likewise
     NUMERICAL_ERROR = "numerical_error"
     INVALID_INPUT = "invalid_input"
     UNAVAILABLE = "unavailable"
+
+
+# statuses of a search stopped by its budget (a real-time user takes the incumbent)
+BUDGET_LIMITED = (MiqpStatus.NODE_LIMIT, MiqpStatus.TIME_LIMIT)
 
 
 @dataclass(frozen=True)
@@ -220,6 +225,12 @@ class MiqpResult:
     message: str = ""
     node_retries: int = 0      # node QPs the first QP solver failed on, solved by a second one
     node_failures: int = 0     # node QPs both failed on: the result is then not OPTIMAL
+    bound: float = float("nan")  # a budget-limited search: lower bound on the optimum (full objective)
+
+    @property
+    def budget_limited(self) -> bool:
+        """The search stopped at its node or time budget (``x`` is the incumbent, if any)."""
+        return self.status in BUDGET_LIMITED
 
 
 def failed_result(status, message, solver, t0, nodes=0, qps=0) -> MiqpResult:
@@ -247,5 +258,5 @@ def check_problem(problem: MiqpProblem):
     return None
 
 
-__all__ = ["Region", "Group", "MiqpProblem", "MiqpStatus", "MiqpResult",
+__all__ = ["Region", "Group", "MiqpProblem", "MiqpStatus", "MiqpResult", "BUDGET_LIMITED",
            "check_problem", "failed_result"]

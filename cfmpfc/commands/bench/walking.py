@@ -13,7 +13,8 @@ JSON (--json PATH): {"runs": [{"terrain", "seed", "success", "reason", "distance
 --sweep stones: success rates on the stepping stones of table 5.1 instead (thesis figs.
 5.11 and 8.2 on the full robot): every combination of --d-min, --mpfc-timing (opt:
 step timing optimised, fixed: not), --solver (miqp, admm: m = 0, rho = 0.1 as chosen in
-8.2.2) and --horizon walks --trials seeded fields (seeds --seed, --seed + 1, ..., the
+8.2.2), --horizon and, for MIQP, --miqp-max-nodes (a node budget, whose incumbent MPFC
+takes when spent; 'none': exact) walks --trials seeded fields (seeds --seed, --seed + 1, ..., the
 same for every combination, so the comparisons are paired); the walking controller's
 MPFC settings are table B.1's with only those fields replaced. Prints a table with
 Wilson 95 % intervals, writes --json PATH and a --png plot against d_min (or, with one
@@ -22,8 +23,9 @@ has about as many trials in every combination; --summarise makes the table and p
 from the trials in --results without running any.
 
 JSON of --sweep stones: {"sweep": "stones", "trials_requested", "runs": [{"d_min",
-"mpfc_timing", "solver", "horizon", "trials", "successes", "errors", "rate",
-"wilson95": [lo, hi], "reasons": {reason: count}, "walk_wall_s_median"}],
+"mpfc_timing", "solver", "horizon", "miqp_max_nodes" (budgeted rows only), "trials", "successes",
+"errors", "rate", "wilson95": [lo, hi], "reasons": {reason: count}, "walk_wall_s_median",
+"mpfc_ms_median", "mpfc_ms_p99_max", "mpfc_ms_max"}],
 "errors": [{"spec", "error"}]} (d_min in metres; trials counts the finished walks).
 """
 from __future__ import annotations
@@ -35,6 +37,7 @@ from functools import partial
 from itertools import product
 
 from cfmpfc.commands import write_json
+from cfmpfc.commands.bench.stones import BUDGET, json_row, node_budget
 from cfmpfc.commands.bench.sweep import (add_sweep_arguments, format_rate, group_rates,
                                          options_from, run_sweep)
 
@@ -43,6 +46,7 @@ SWEEPS = ("stones",)
 MPFC_TIMINGS = ("opt", "fixed")
 SOLVERS = ("miqp", "admm")
 STONE_FIELDS = ("d_min", "mpfc_timing", "solver", "horizon")
+TABLE_FIELDS = STONE_FIELDS + (BUDGET,)        # what the table groups by (BUDGET: MIQP's node budget)
 D_MINS = tuple(round(0.35 + 0.05 * k, 4) for k in range(8))     # 35..70 cm (fig. 5.11)
 
 
@@ -55,9 +59,13 @@ def trial_spec(terrain: str, seed: int | None = None, seconds: float | None = No
 
 
 def stones_spec(d_min: float, seed: int, mpfc_timing: str = "opt", solver: str = "miqp",
-                horizon: int = 2, seconds: float | None = None, timing: str = "ideal") -> dict:
+                horizon: int = 2, seconds: float | None = None, timing: str = "ideal",
+                miqp_max_nodes: int | None = None) -> dict:
     """A stepping-stone walk of the sweep: a :func:`trial_spec` plus the stones' ``d_min``
-    and the MPFC fields it replaces in table B.1 (checked here, before any walk)."""
+    and the MPFC fields it replaces in table B.1 (checked here, before any walk).
+    ``miqp_max_nodes`` (solver miqp): the branch and bound's node budget, whose incumbent
+    MPFC takes when spent; in the spec only when set, so an exact walk keeps the spec and
+    results-file key it had before budgets existed."""
     if not (isinstance(d_min, (int, float)) and math.isfinite(d_min) and d_min > 0):
         raise ValueError(f"d_min: expected a positive size in metres, got {d_min!r}")
     if mpfc_timing not in MPFC_TIMINGS:
@@ -66,14 +74,18 @@ def stones_spec(d_min: float, seed: int, mpfc_timing: str = "opt", solver: str =
         raise ValueError(f"solver: expected one of {SOLVERS}, got {solver!r}")
     spec = {**trial_spec("stones", seed, seconds, "mpfc", timing), "d_min": round(float(d_min), 4),
             "mpfc_timing": mpfc_timing, "solver": solver, "horizon": horizon}
+    if miqp_max_nodes is not None:
+        spec[BUDGET] = miqp_max_nodes
     from cfmpfc.control.mpfc import ControllerSettings
     mpfc_settings(spec, ControllerSettings())           # horizon etc.: the settings' own checks
     return spec
 
 
 def mpfc_settings(spec: dict, base):
-    """Table B.1's ControllerSettings ``base`` with the spec's horizon, timing and solver."""
-    return replace(base, solver=spec["solver"], mpfc=replace(
+    """Table B.1's ControllerSettings ``base`` with the spec's horizon, timing and solver
+    (and node budget, if the spec has one)."""
+    budget = {BUDGET: spec[BUDGET]} if BUDGET in spec else {}
+    return replace(base, solver=spec["solver"], **budget, mpfc=replace(
         base.mpfc, horizon=spec["horizon"], optimise_timing=spec["mpfc_timing"] == "opt"))
 
 
@@ -101,12 +113,15 @@ def specs_for(trials: int, seed: int, seconds: float | None, controller: str,
 
 
 def stones_specs(d_mins, mpfc_timings, solvers, horizons, trials: int, seed: int,
-                 seconds: float | None = None, timing: str = "ideal") -> list[dict]:
+                 seconds: float | None = None, timing: str = "ideal",
+                 budgets=(None,)) -> list[dict]:
     """Every combination, ``trials`` seeds each; seed by seed, so that a sweep stopped
-    early has about as many walks in every combination."""
-    cfgs = list(dict.fromkeys(product(d_mins, mpfc_timings, solvers, horizons)))
-    return [stones_spec(d, seed + k, t, s, n, seconds, timing)
-            for k in range(trials) for d, t, s, n in cfgs]
+    early has about as many walks in every combination. MIQP combinations run once per
+    node budget in ``budgets`` (None: exact); ADMM has none."""
+    cfgs = list(dict.fromkeys((d, t, s, n, b if s == "miqp" else None) for d, t, s, n, b
+                              in product(d_mins, mpfc_timings, solvers, horizons, budgets)))
+    return [stones_spec(d, seed + k, t, s, n, seconds, timing, b)
+            for k in range(trials) for d, t, s, n, b in cfgs]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -129,6 +144,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="MPFC's solver (default miqp)")
     g.add_argument("--horizon", type=int, nargs="+", default=[2], metavar="N",
                    help="MPFC's footstep horizon (default 2, table B.1)")
+    g.add_argument("--miqp-max-nodes", nargs="+", type=node_budget, default=[None],
+                   dest="budgets", metavar="NODES|none",
+                   help="MIQP's node budget, its incumbent taken when spent (several: each MIQP "
+                        "combination per budget; 'none': exact, the default)")
     g.add_argument("--png", default="out/bench_walking_stones.png", help="plot path ('' for none)")
 
 
@@ -173,7 +192,7 @@ def stones_main(args: argparse.Namespace) -> int:
     d_mins = list(dict.fromkeys(args.d_min or D_MINS))
     try:
         specs = stones_specs(d_mins, args.mpfc_timing, args.solver, args.horizon, args.trials,
-                             args.seed, args.seconds, args.timing)
+                             args.seed, args.seconds, args.timing, list(dict.fromkeys(args.budgets)))
     except ValueError as exc:
         print(f"cfmpfc bench walking: {exc}")
         return 2
@@ -184,20 +203,25 @@ def stones_main(args: argparse.Namespace) -> int:
     rows = stones_rates(records)
     print(f"stepping stones (table 5.1), {len(records)} of {len(specs)} walks finished "
           f"(results in {args.results}); success rate [Wilson 95 %]")
-    print(f"{'d_min [m]':>9} {'timing':>6} {'solver':>6} {'N':>2} {'success':>22} {'walks':>5}"
-          f" {'wall s':>6}  outcomes")
+    print(f"{'d_min [m]':>9} {'timing':>6} {'solver':>6} {'budget':>6} {'N':>2} {'success':>22} "
+          f"{'walks':>5} {'wall s':>6} {'MPFC ms med':>11} {'p99':>6} {'max':>7}  outcomes")
     for r in rows:
         reasons = ", ".join(f"{k} {v}" for k, v in sorted(r["reasons"].items()))
         wall = r["walk_wall_s_median"]
-        print(f"{r['d_min']:>9.2f} {r['mpfc_timing']:>6} {r['solver']:>6} {r['horizon']:>2} "
-              f"{format_rate(r)} {r['trials']:>5} {'-' if wall is None else f'{wall:.0f}':>6}  "
-              f"{reasons}")
+        ms = [("-" if v is None else f"{v:.{p}f}") for v, p in
+              ((r["mpfc_ms_median"], 2), (r["mpfc_ms_p99_max"], 1), (r["mpfc_ms_max"], 0))]
+        print(f"{r['d_min']:>9.2f} {r['mpfc_timing']:>6} {r['solver']:>6} "
+              f"{'-' if r[BUDGET] is None else r[BUDGET]:>6} {r['horizon']:>2} "
+              f"{format_rate(r)} {r['trials']:>5} {'-' if wall is None else f'{wall:.0f}':>6} "
+              f"{ms[0]:>11} {ms[1]:>6} {ms[2]:>7}  {reasons}")
+    print("(MPFC ms: median of the walks' median MPFC tick, the largest of their p99s, the largest tick)")
     errors = [r for r in records if r.get("error")]
     if errors:
         print(f"(* combinations with walks that raised; first error: {errors[0]['error']})")
     if args.png and rows:
         print(f"wrote {plot_stones(rows, args.png)}")
-    write_json(args.json, {"sweep": "stones", "trials_requested": args.trials, "runs": rows,
+    write_json(args.json, {"sweep": "stones", "trials_requested": args.trials,
+                           "runs": [json_row(r) for r in rows],
                            "errors": [{"spec": e["spec"], "error": e["error"]} for e in errors]})
     return 0
 
@@ -207,9 +231,10 @@ def stones_rates(records: list[dict]) -> list[dict]:
     time of a walk, in the order of the combinations."""
     import numpy as np
 
-    rows = group_rates(records, STONE_FIELDS)
+    records = [{**rec, "spec": {BUDGET: None, **rec["spec"]}} for rec in records]  # None: exact
+    rows = group_rates(records, TABLE_FIELDS)
     for r in rows:
-        mine = [rec for rec in records if all(rec["spec"][f] == r[f] for f in STONE_FIELDS)]
+        mine = [rec for rec in records if all(rec["spec"][f] == r[f] for f in TABLE_FIELDS)]
         reasons: dict[str, int] = {}
         for rec in mine:
             res = rec.get("result")
@@ -218,6 +243,11 @@ def stones_rates(records: list[dict]) -> list[dict]:
         wall = [rec["elapsed_s"] for rec in mine if rec.get("elapsed_s") is not None]
         r["reasons"] = reasons
         r["walk_wall_s_median"] = float(np.median(wall)) if wall else None
+        ms = [rec["result"]["mpfc_ms"] for rec in mine if rec.get("result")
+              and rec["result"].get("mpfc_ms", {}).get("median") is not None]
+        r["mpfc_ms_median"] = float(np.median([m["median"] for m in ms])) if ms else None
+        r["mpfc_ms_p99_max"] = float(max(m["p99"] for m in ms)) if ms else None
+        r["mpfc_ms_max"] = float(max(m["max"] for m in ms)) if ms else None
     return rows
 
 
@@ -227,13 +257,16 @@ def plot_stones(rows: list[dict], png: str):
     from cfmpfc.viz.plots import plot_success_rates
 
     x = "d_min" if len({r["d_min"] for r in rows}) > 1 else "horizon"
-    others = [f for f in STONE_FIELDS if f != x]
+    others = [f for f in TABLE_FIELDS if f != x]
     names = {"opt": "Opt-T", "fixed": "Fixed-T", "miqp": "MIQP", "admm": "ADMM"}
     curves, bands = {}, {}
-    for cfg in dict.fromkeys(tuple(r[f] for f in others) for r in rows):
-        mine = sorted((r for r in rows if tuple(r[f] for f in others) == cfg), key=lambda r: r[x])
-        label = " ".join(names.get(v, f"{'N' if f == 'horizon' else f}={v}")
-                         for f, v in zip(others, cfg))
+    for cfg in dict.fromkeys(tuple(r.get(f) for f in others) for r in rows):
+        mine = sorted((r for r in rows if tuple(r.get(f) for f in others) == cfg), key=lambda r: r[x])
+        # a budgeted MIQP is its own curve, marked by its budget in the label
+        label = " ".join("" if f == BUDGET and v is None else
+                         f"({v} nodes)" if f == BUDGET else
+                         names.get(v, f"{'N' if f == 'horizon' else f}={v}")
+                         for f, v in zip(others, cfg)).strip()
         curves[label] = ([r[x] for r in mine], [r["rate"] for r in mine])
         bands[label] = [r["wilson95"] for r in mine]
     xlabel = "d_min [m]" if x == "d_min" else "footstep horizon N"
