@@ -60,11 +60,13 @@ class CfmpfcWalkerSettings:
     gains: TrackingGains = field(default_factory=TrackingGains)
     far_rad: float = 0.35
     deflection_hz: float = 4.0
-    foot_margin_x: float = 0.14             # erosion in x of a front side facing a riser [m]
-    foot_margin_back: float = 0.20          # ... of a back side below one (stepping down)
+    foot_margin_x: float = 0.08             # erosion in x of a side facing a riser [m]
     foot_margin_open: float = 0.05          # ... of any other side (toe point on the edge)
+    roomy_margin: tuple = (0.14, 0.20)      # ... facing a riser ahead / behind, on a tread
+    roomy_depth: float = 0.30               # ... that keeps this much depth under them
     swing_margin: float = 0.03
-    swing_margin_behind: float = 0.12
+    swing_margin_behind: float = 0.0        # growth past every far face in x [m]
+    swing_margin_drop: float = 0.12         # ... and more past one with a drop >= 10 cm
     max_expired_s: float = 0.2
     max_bad_s: float = 0.02
     decay_s: float = 0.05
@@ -82,13 +84,18 @@ class CfmpfcWalkerSettings:
             raise ValueError(f"CfmpfcWalkerSettings.iterations: expected an int in [1, 20], "
                              f"got {self.iterations!r}")
         for name in ("rate_hz", "far_rad", "deflection_hz", "max_expired_s", "max_bad_s",
-                     "decay_s", "foot_margin_x", "foot_margin_back", "foot_margin_open",
-                     "swing_margin",
+                     "decay_s", "foot_margin_x", "foot_margin_open", "roomy_depth",
+                     "swing_margin", "swing_margin_drop",
                      "swing_margin_behind"):
             x, low = getattr(self, name), 0.0 if "margin" in name else 1e-12
             if not (isinstance(x, (int, float)) and math.isfinite(x) and x >= low):
                 raise ValueError(f"CfmpfcWalkerSettings.{name}: expected "
                                  f"{'>= 0' if low == 0 else '> 0'}, got {x!r}")
+        rm = self.roomy_margin
+        if not (isinstance(rm, tuple) and len(rm) == 2
+                and all(isinstance(x, (int, float)) and math.isfinite(x) and x >= 0 for x in rm)):
+            raise ValueError(f"CfmpfcWalkerSettings.roomy_margin: expected (front, back) >= 0, "
+                             f"got {rm!r}")
         if hz is not None and hz > self.rate_hz:
             raise ValueError("CfmpfcWalkerSettings.planner_hz: must not exceed rate_hz")
         if not isinstance(self.gains, TrackingGains):
@@ -107,19 +114,21 @@ class PlanInForce:
 
 
 def foot_centre_footholds(footholds, riser: float, open_: float | None = None,
-                          back: float | None = None):
+                          roomy=None, roomy_depth: float = 0.3):
     """The footholds eroded along x for the foot's centre (``walking.heading_footholds``
     in the world frame): the planner constrains the toe-heel midpoint, and a blade foot
-    walking forward reaches half its length ahead of and behind it. A front side facing a
-    higher foothold (a riser) is eroded by ``riser``, so the toe does not hit the face and
-    the next swing has room to rise before it (with 8 cm the toe of the foot before the
-    30 cm block stood 3 cm from its face, and the swing toe met the face); a
-    back side below one by ``back`` (default ``riser``): stepping down, the heel is 9 cm
-    behind the centre and the tarsus slopes up and back from it (with 8 cm the stance
-    tarsus met the 20 cm block's face after the step down; 14 cm still touched it); any
-    other side by ``open_`` (default ``riser``), so the toe and heel points stay on the
-    surface the plan puts its contact forces on. Footholds shorter than that vanish. Anything that is not a set of footholds passes through unchanged
-    (the planner reports it)."""
+    walking forward reaches half its length ahead of and behind it. A side facing a
+    higher foothold (a riser) is eroded by ``riser``, so the toe (or the heel, stepping
+    down) does not hit the face; any other side by ``open_`` (default ``riser``), so the
+    toe and heel points stay on the surface the plan puts its contact forces on.
+    ``roomy = (front, back)`` are the riser erosions preferred on a tread that keeps
+    ``roomy_depth`` under them (a block, not a stepping stone): before a riser the foot
+    leaves the next swing room to rise (with 8 cm the toe of the foot before the 30 cm
+    block stood 3 cm from its face, and the swing toe met it; 12 cm met it too), below
+    one the heel, 9 cm behind the centre, and the tarsus sloping up and back from it keep
+    clear of the face (with 8 and 14 cm the stance tarsus met the 20 cm block's face after
+    the step down). Footholds shorter than the erosion vanish. Anything that is not a set
+    of footholds passes through unchanged (the planner reports it)."""
     from cfmpfc.control.walking import heading_footholds
     from cfmpfc.terrain import ConvexFoothold
     try:
@@ -129,34 +138,47 @@ def foot_centre_footholds(footholds, riser: float, open_: float | None = None,
     if not items or not all(isinstance(f, ConvexFoothold) for f in items):
         return footholds
     o = riser if open_ is None else open_
-    b = riser if back is None else back
-    return heading_footholds(items, np.eye(3), riser=(riser, b), open_=(o, o))
+    pref = None if roomy is None else (tuple(roomy), (o, o), (o, o))
+    return heading_footholds(items, np.eye(3), riser=(riser, riser), open_=(o, o), roomy=pref,
+                             min_depth=roomy_depth)
 
 
-def grown_clearance_query(terrain, margin: float, behind: float = 0.0):
-    """A box terrain query whose boxes are ``margin`` wider on every side and ``behind``
-    more on their far side in x (not higher). The swing-clearance cost (8.16) measures
-    the toe and heel *points* only: their sole spheres reach ``margin`` beyond them, and
-    a foot stepping down past a box's far edge trails its tarsus behind and above it (the
-    tarsus capsule reaches ~10 cm behind the heel point at that edge's height), so the
-    foot must be that much past the edge before it drops below the box's top. Over a
-    surface nothing changes. Queries without box arrays pass through unchanged. (Inflating
-    the distance everywhere instead, corners rounded, was tried: the trailing foot then
-    catches the 20 cm block's edge.)"""
+def grown_clearance_query(terrain, margin: float, behind: float = 0.0,
+                          behind_drop: float = 0.0, drop: float = 0.1):
+    """A box terrain query whose boxes are ``margin`` wider on every side, ``behind`` more
+    on their far side in x, and ``behind_drop`` more again where the surface beyond that
+    side is at least ``drop`` lower (a step down); never higher. The swing-clearance cost
+    (8.16) measures the toe and heel *points* only: their sole spheres reach ``margin``
+    beyond them, and a foot stepping down past a box's far edge trails its tarsus behind
+    and above it (the tarsus capsule reaches ~10 cm behind the heel point at that edge's
+    height), so the foot must be that much past the edge before it drops below the box's
+    top. Only there (the walker's defaults: 0 and 12 cm): 12 cm past every far face fell
+    on stone field 0 at 2.2 s; 7 cm past every one (the earlier default) and 5 more past
+    a drop fell on field 1 and stubbed the toe on the 30 cm block, where the defaults
+    cross field 1 and climb that block. Over a surface nothing changes. Queries without
+    box arrays pass through unchanged. (Inflating the distance everywhere instead, corners
+    rounded, was tried: the trailing foot then catches the 20 cm block's edge.)"""
     import copy
-    if hasattr(terrain, "grown"):     # a query that grows itself (the elevation-map SDF)
-        return terrain.grown(margin, behind)
+    if hasattr(terrain, "grown"):     # a query that grows itself (the elevation-map SDF:
+        return terrain.grown(margin, behind + behind_drop)   # it grows only over lower cells)
     half = getattr(terrain, "half", None)
-    if half is None or (margin <= 0 and behind <= 0):
+    if half is None or (margin <= 0 and behind <= 0 and behind_drop <= 0):
         return terrain
     out = copy.copy(terrain)
     out.half = np.array(half, float)
     out.center = np.array(terrain.center, float)
     out.half[:, :2] += margin
-    out.half[:, 0] += behind / 2                # the far face moves out by ``behind``,
     c, sn = np.asarray(terrain.cos, float), np.asarray(terrain.sin, float)
-    out.center[:, 0] += c * behind / 2          # along each box's own x axis
-    out.center[:, 1] += sn * behind / 2
+    grow = np.full(len(out.half), float(behind))
+    if behind_drop > 0:
+        reach = np.asarray(half, float)[:, 0] + margin + behind + behind_drop / 2
+        beyond = np.column_stack([terrain.center[:, 0] + c * reach,       # the strip's middle
+                                  terrain.center[:, 1] + sn * reach, terrain.top])
+        grow += np.where(terrain.height_under(beyond) <= terrain.top - drop, behind_drop, 0.0)
+    if grow.any():
+        out.half[:, 0] += grow / 2              # the far face moves out by ``behind``,
+        out.center[:, 0] += c * grow / 2        # along each box's own x axis
+        out.center[:, 1] += sn * grow / 2
     return out
 
 
@@ -285,8 +307,9 @@ class CfmpfcWalker:
         if meas.terrain is not None and meas.terrain is not self._terrain_in \
                 and hasattr(meas.terrain, "distance"):
             self._terrain_in = meas.terrain
-            self._terrain = grown_clearance_query(meas.terrain, self.settings.swing_margin,
-                                                  self.settings.swing_margin_behind)
+            s = self.settings
+            self._terrain = grown_clearance_query(meas.terrain, s.swing_margin,
+                                                  s.swing_margin_behind, s.swing_margin_drop)
         if self._terrain is not None:
             nlp.wb.terrain = self._terrain
         set_walking_velocity(nlp, meas.command.v_des)
@@ -304,7 +327,8 @@ class CfmpfcWalker:
             self._footholds_in = meas.footholds
             s = self.settings
             self._footholds = foot_centre_footholds(meas.footholds, s.foot_margin_x,
-                                                    s.foot_margin_open, s.foot_margin_back)
+                                                    s.foot_margin_open, s.roomy_margin,
+                                                    s.roomy_depth)
         try:
             tick = self.planner.step(tw, qf, vf, self._footholds, self.settings.iterations)
         except Exception as exc:  # noqa: BLE001 - CfMpfc never raises; a stand-in might

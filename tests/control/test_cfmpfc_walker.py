@@ -191,6 +191,16 @@ def test_footholds_eroded_for_the_foot_and_clearance_grown():
     assert x(e1) == pytest.approx((x(g1)[0] + 0.08, x(g1)[1] - 0.05))
     assert eb.vertices[:, 1].max() == pytest.approx(b.vertices[:, 1].max())
     assert foot_centre_footholds(None, 0.08) is None          # passed on: the planner reports it
+    # the roomy erosions on treads deep enough for them (the 1.2 m ground either side), the
+    # least on a short tread (a 45 cm stone before a higher one)
+    roomy = foot_centre_footholds(blocks.footholds, 0.08, 0.05, (0.14, 0.20), 0.3)
+    assert x(roomy[0]) == pytest.approx((x(g0)[0] + 0.05, x(g0)[1] - 0.14))
+    assert x(roomy[2]) == pytest.approx((x(g1)[0] + 0.20, x(g1)[1] - 0.05))
+    stone = T.Terrain("two", (T.Box([0.0, 0.0, -0.5], [0.53, 0.5, 1.0]),
+                              T.Box([0.6, 0.0, -0.45], [0.53, 0.5, 1.0])), goal_x=1.0, margin=0.04)
+    s0 = stone.footholds[0]
+    assert x(foot_centre_footholds(stone.footholds, 0.08, 0.05, (0.14, 0.20), 0.3)[0]) == \
+        pytest.approx((x(s0)[0] + 0.05, x(s0)[1] - 0.08))
     td = TerrainDistance(blocks)
     grown = grown_clearance_query(td, 0.03)
     beside = np.array([[0.48, 0.0, 0.1]])                    # 2 cm before the block's face
@@ -204,6 +214,13 @@ def test_footholds_eroded_for_the_foot_and_clearance_grown():
     assert td.distance(past)[0][0] == pytest.approx(0.05)
     assert behind.distance(past)[0][0] == pytest.approx(-0.05)
     assert behind.distance(beside)[0][0] == pytest.approx(-0.01)    # the near face: 3 cm
+    # behind_drop only past a far face with a drop beyond it: the block's, not the first
+    # ground's (the block is beyond it) nor a stone's (a gap, then one 5 cm higher)
+    drop = grown_clearance_query(td, 0.03, 0.07, 0.05)
+    assert drop.half[1, 0] == pytest.approx(0.6 + 0.03 + 0.06)
+    assert drop.half[0, 0] == pytest.approx(td.half[0, 0] + 0.03 + 0.035)
+    stones = grown_clearance_query(TerrainDistance(stone), 0.03, 0.07, 0.05)
+    assert stones.half[:, 0] == pytest.approx(0.265 + 0.03 + 0.035)
 
 
 def test_settings_are_validated():
