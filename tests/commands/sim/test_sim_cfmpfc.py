@@ -75,10 +75,10 @@ def _walked(record, loop):
     assert min_clearance(record, loop) > -0.01         # never more than 1 cm into the terrain
 
 
-# The targets of issue 11 (item 6), not met yet: each run falls (measured in this session,
-# fixed-spring plant, HPIPM planner at 20 Hz): the blocks course and the single 20 cm block
-# on the step down (the swing leg's tarsus meets the block's far edge), stone seed 0 at
-# x = 3.2 m of 3.8 m, the beam at 1.8 m (pelvis low). Strict expected failures: a fix
+# The targets of issue 11 (item 6), not met yet (measured at b6eb0b2, fixed-spring plant,
+# HPIPM planner at 20 Hz): the blocks course falls at 13.5 s on the 30 cm step down (the
+# swing leg's tarsus on the edge), stone seed 0 tilts at 3.4 s, seed 1 reaches its goal
+# with two touchdowns off their stones, the beam tilts at 1.5 m. Strict expected failures: a fix
 # turns them into XPASS, which fails the suite until the mark is removed (README, "CF-MPFC
 # in closed loop").
 UNMET = pytest.mark.xfail(reason="issue 11 target not met yet: the walk falls (see comment)",
