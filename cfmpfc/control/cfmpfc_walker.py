@@ -159,8 +159,8 @@ def grown_clearance_query(terrain, margin: float, behind: float = 0.0,
     box arrays pass through unchanged. (Inflating the distance everywhere instead, corners
     rounded, was tried: the trailing foot then catches the 20 cm block's edge.)"""
     import copy
-    if hasattr(terrain, "grown"):     # a query that grows itself (the elevation-map SDF:
-        return terrain.grown(margin, behind + behind_drop)   # it grows only over lower cells)
+    if hasattr(terrain, "grown"):     # a query that grows itself (the elevation-map SDF)
+        return terrain.grown(margin, behind, behind_drop, drop)
     half = getattr(terrain, "half", None)
     if half is None or (margin <= 0 and behind <= 0 and behind_drop <= 0):
         return terrain
@@ -176,7 +176,7 @@ def grown_clearance_query(terrain, margin: float, behind: float = 0.0,
                                   terrain.center[:, 1] + sn * reach, terrain.top])
         grow += np.where(terrain.height_under(beyond) <= terrain.top - drop, behind_drop, 0.0)
     if grow.any():
-        out.half[:, 0] += grow / 2              # the far face moves out by ``behind``,
+        out.half[:, 0] += grow / 2              # the far face moves out by ``grow``,
         out.center[:, 0] += c * grow / 2        # along each box's own x axis
         out.center[:, 1] += sn * grow / 2
     return out

@@ -257,7 +257,7 @@ def _make_solver(settings: ControllerSettings):
     if not solver.available():
         raise ValueError(f"solver: {name!r} is not installed here")
     S = miqp.MiqpStatus
-    accepted = (S.OPTIMAL, S.NODE_LIMIT, S.TIME_LIMIT) if budget else (S.OPTIMAL,)
+    accepted = (S.OPTIMAL, *miqp.BUDGET_LIMITED) if budget else (S.OPTIMAL,)
 
     def solve_miqp(data, tick):
         solver.setup(data)

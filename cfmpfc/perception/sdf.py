@@ -121,21 +121,29 @@ class ElevationMapDistance:
         p = np.asarray(xy, float).reshape(-1)[:2]
         return float(grid.bilinear(self.smoothed, self.origin, self.resolution, p))
 
-    def grown(self, margin: float, behind: float = 0.0) -> "ElevationMapDistance":
-        """The map with every column widened by ``margin`` and by ``behind`` more past
-        its far side along +x (a max filter; what the CF-MPFC walker asks of a box
-        terrain for its swing clearance, :func:`cfmpfc.control.cfmpfc_walker.
-        grown_clearance_query`)."""
-        if margin <= 0 and behind <= 0:
+    def grown(self, margin: float, behind: float = 0.0, behind_drop: float = 0.0,
+              drop: float = 0.1) -> "ElevationMapDistance":
+        """The map with every column widened by ``margin``, by ``behind`` more past its
+        far side along +x, and by ``behind_drop`` more again over cells at least ``drop``
+        lower than it (max filters; the rule the CF-MPFC walker asks of a box terrain for
+        its swing clearance, :func:`cfmpfc.control.cfmpfc_walker.grown_clearance_query`)."""
+        if margin <= 0 and behind <= 0 and behind_drop <= 0:
             return self
+        h = self._dilated(margin, behind)
+        if behind_drop > 0:
+            far = self._dilated(margin, behind + behind_drop)
+            h = np.where(far - self.height >= drop, far, h)
+        return ElevationMapDistance(h, self.origin, self.resolution, self.smoothed,
+                                    self.level_step)
+
+    def _dilated(self, margin: float, behind: float) -> np.ndarray:
         r = self.resolution
         front, back = int(np.ceil(max(margin, 0.0) / r - 1e-9)), \
             int(np.ceil((max(margin, 0.0) + max(behind, 0.0)) / r - 1e-9))
         side = int(np.ceil(max(margin, 0.0) / r - 1e-9))
         kernel = np.ones((back + front + 1, 2 * side + 1), np.uint8)
-        h = cv2.dilate(self.height, kernel, anchor=(side, back),
-                       borderType=cv2.BORDER_REPLICATE)
-        return ElevationMapDistance(h, self.origin, r, self.smoothed, self.level_step)
+        return cv2.dilate(self.height, kernel, anchor=(side, back),
+                          borderType=cv2.BORDER_REPLICATE)
 
 
 def _signed_distance_2d(solid: np.ndarray) -> np.ndarray:

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 from cfmpfc.sqp.bnb import BnbSettings, BranchAndBound, ReducedMiqp, SetupCache
 from cfmpfc.sqp.miqp_peers import BruteForce, DaqpBnb, GurobiMiqp, PeerSettings, big_m_rows
-from cfmpfc.sqp.miqp_types import Group, MiqpProblem, MiqpResult, MiqpStatus, Region
+from cfmpfc.sqp.miqp_types import BUDGET_LIMITED, Group, MiqpProblem, MiqpResult, MiqpStatus, Region
 
 SOLVERS = {"bnb": BranchAndBound, "gurobi": GurobiMiqp, "daqp_bnb": DaqpBnb,
            "brute_force": BruteForce}
@@ -52,6 +52,6 @@ def solve_miqp(problem: MiqpProblem, solver: str = "bnb", settings=None) -> Miqp
     return s.solve()
 
 
-__all__ = ["Region", "Group", "MiqpProblem", "MiqpStatus", "MiqpResult", "BnbSettings",
+__all__ = ["Region", "Group", "MiqpProblem", "MiqpStatus", "MiqpResult", "BUDGET_LIMITED", "BnbSettings",
            "BranchAndBound", "GurobiMiqp", "DaqpBnb", "BruteForce", "PeerSettings",
            "make_miqp_solver", "solve_miqp", "ReducedMiqp", "SetupCache", "big_m_rows", "SOLVERS"]

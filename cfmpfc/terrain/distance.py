@@ -11,9 +11,10 @@ without a change (OCS2's perceptive MPC does the same with its signed-distance f
 - ``cfmpfc.perception.sdf.ElevationMapDistance``: the signed distance to the solid under
   an elevation map (perception's description).
 
-Both may also offer ``grown(margin, behind)``: the same terrain inflated sideways by
-``margin`` and by ``behind`` more past each edge along +x (the CF-MPFC walker's clearance
-margins), and ``footstep_height(xy)``: the height a footstep at ``xy`` lands at.
+Both may also offer ``grown(margin, behind, behind_drop, drop)``: the same terrain
+inflated sideways by ``margin``, by ``behind`` more past each edge along +x and by
+``behind_drop`` more again past one with a drop of ``drop`` beyond it (the CF-MPFC
+walker's clearance margins), and ``footstep_height(xy)``: the height a footstep at ``xy`` lands at.
 """
 from __future__ import annotations
 

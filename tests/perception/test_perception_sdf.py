@@ -62,16 +62,21 @@ def test_grown_map_matches_the_grown_boxes():
     dilated by a max filter, two independent constructions."""
     terrain = blocks(0.2)
     td, md = rasterised(terrain)
-    margin, behind = 0.03, 0.07
-    boxes = grown_clearance_query(td, margin, behind)
-    grown = md.grown(margin, behind)
     p = samples(td, seed=2)
-    phi_b, _ = boxes.distance(p)
-    phi_m, _ = grown.distance(p)
-    free = phi_b >= 0
-    # rasterised edges are half a cell off, and margins round up to whole cells
-    assert np.max(np.abs(phi_m - phi_b)[free]) <= 1.5 * RES + 1e-6
-    assert np.all(grown.height >= md.height)
+    # growth past every far face, and only past one with a drop beyond it (the walker's)
+    for margin, behind, behind_drop in ((0.03, 0.07, 0.0), (0.03, 0.0, 0.12)):
+        boxes = grown_clearance_query(td, margin, behind, behind_drop)
+        grown = md.grown(margin, behind, behind_drop)
+        phi_b, _ = boxes.distance(p)
+        phi_m, _ = grown.distance(p)
+        free = phi_b >= 0
+        # rasterised edges are half a cell off, and margins round up to whole cells
+        assert np.max(np.abs(phi_m - phi_b)[free]) <= 1.5 * RES + 1e-6
+        assert np.all(grown.height >= md.height)
+    # the drop rule moved the block's far face out by 12 cm, and nothing else by more than
+    # the margin: the first ground's far face abuts the (higher) block
+    past = np.array([[1.7 + 0.03 + 0.10, 0.0, 0.1]])           # 10 cm past the grown margin
+    assert boxes.distance(past)[0][0] < 0 and grown.distance(past)[0][0] < 0
 
 
 def test_heights_and_footstep_lookup():
