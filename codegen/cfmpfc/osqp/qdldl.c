@@ -22,6 +22,7 @@
  * SPDX-ExternalRef: PACKAGE_MANAGER purl pkg:github/osqp/qdldl
  */
 #include "qdldl.h"
+#include "cfm_ldl.h"
 
 #define QDLDL_UNKNOWN (-1)
 #define QDLDL_USED (1)
@@ -113,6 +114,7 @@ QDLDL_int QDLDL_factor(const QDLDL_int n, const QDLDL_int* Ap, const QDLDL_int* 
     QDLDL_bool*  yMarkers;
     QDLDL_int    positiveValuesInD = 0;
 
+    cfm_ldl_forget();
     // Partition working memory into pieces
     yMarkers = bwork;
     yIdx = iwork;
@@ -258,6 +260,7 @@ QDLDL_int QDLDL_factor(const QDLDL_int n, const QDLDL_int* Ap, const QDLDL_int* 
 
     }
 
+    cfm_ldl_factored(n, Lp, Li, Lx);
     return positiveValuesInD;
 }
 
@@ -295,13 +298,5 @@ void QDLDL_Ltsolve(const QDLDL_int n, const QDLDL_int* Lp, const QDLDL_int* Li,
 // Solves Ax = b where A has given LDL factors
 void QDLDL_solve(const QDLDL_int n, const QDLDL_int* Lp, const QDLDL_int* Li, const QDLDL_float* Lx,
                  const QDLDL_float* Dinv, QDLDL_float* x) {
-    QDLDL_int i = 0;
-
-    QDLDL_Lsolve(n, Lp, Li, Lx, x);
-
-    for(i = 0; i < n; i++) {
-        x[i] *= Dinv[i];
-    }
-
-    QDLDL_Ltsolve(n, Lp, Li, Lx, x);
+    cfm_ldl_solve(n, Lp, Li, Lx, Dinv, x);
 }
