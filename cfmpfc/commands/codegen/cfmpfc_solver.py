@@ -23,9 +23,10 @@ Written beside the problem's functions (`cfmpfc.commands.codegen.cfmpfc`):
   ``osqp/qdldl.c`` by two patches (:data:`QDLDL_PATCHES`; the generator stops with an
   error if another OSQP version's text does not match). Why: QDLDL's two solves per ADMM
   iteration were half of the C tick. After each factorisation a row-wise copy of L is
-  made, so the forward solve gathers a dot product per row instead of scattering, and
-  every dot product is summed in four partial sums; a solve with any other L takes
-  QDLDL's own solves;
+  made (L's pattern never changes, so after the first only its values are gathered), so
+  the forward solve gathers a dot product per row instead of scattering, and every dot
+  product is summed in four partial sums; a solve with any other L takes QDLDL's own
+  solves;
 - ``example.c``: runs ``ticks.txt`` (a recorded tick sequence: terrain boxes, footholds,
   command and one state per tick) through the solver and prints every plan;
   ``example_functions.c`` evaluates ``iterate.txt`` as before;

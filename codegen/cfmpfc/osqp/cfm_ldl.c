@@ -9,20 +9,30 @@
  * summed in four independent partial sums. Same products, only the order of the sums
  * differs (the iterates still equal the Python driver's to 1e-8). The copy is sized for
  * this package's factor (cfm_ldl.h); a factor that does not fit, or a solve with an L the
- * copy was not made from, takes QDLDL's own column-wise solves. */
+ * copy was not made from, takes QDLDL's own column-wise solves.
+ * L's pattern is the same after every factorisation of a package's KKT system, so the
+ * map from row-wise to column-wise positions is built once for a pattern and every later
+ * factorisation, after checking that Lp and Li are still that pattern, only gathers its
+ * values (a micro-benchmark: building the copy from scratch took about as long as two
+ * solves; the example's tick, A/B: 3 % faster than with it). */
 #include "qdldl.h"
 #include "cfm_ldl.h"
 
-static QDLDL_int row_p[CFM_LDL_N + 1], row_c[CFM_LDL_NNZ];
-static QDLDL_float row_x[CFM_LDL_NNZ];
-static const QDLDL_float *row_of = 0;      /* the Lx the copy was made from; 0: none */
-static QDLDL_int row_n = -1;
+static QDLDL_int row_p[CFM_LDL_N + 1], row_c[CFM_LDL_NNZ];   /* the row copy: rows, columns, */
+static QDLDL_float row_x[CFM_LDL_NNZ];                        /* values */
+static QDLDL_int row_src[CFM_LDL_NNZ];    /* row_x[d] = Lx[row_src[d]] */
+static QDLDL_int map_p[CFM_LDL_N + 1], map_i[CFM_LDL_NNZ];    /* the pattern row_src is for */
+static QDLDL_int map_n = -1;              /* its n; -1: none */
+static const QDLDL_float *row_of = 0;     /* the Lx the copy was made from; 0: none */
 
-void cfm_ldl_forget(void) { row_of = 0; }
+static int same_pattern(QDLDL_int n, const QDLDL_int *Lp, const QDLDL_int *Li) {
+  if (n != map_n) return 0;
+  for (QDLDL_int i = 0; i <= n; ++i) if (Lp[i] != map_p[i]) return 0;
+  for (QDLDL_int j = 0; j < Lp[n]; ++j) if (Li[j] != map_i[j]) return 0;
+  return 1;
+}
 
-void cfm_ldl_factored(QDLDL_int n, const QDLDL_int *Lp, const QDLDL_int *Li, const QDLDL_float *Lx) {
-  row_of = 0;
-  if (n < 0 || n > CFM_LDL_N || Lp[n] > CFM_LDL_NNZ) return;
+static void build_map(QDLDL_int n, const QDLDL_int *Lp, const QDLDL_int *Li) {
   for (QDLDL_int i = 0; i <= n; ++i) row_p[i] = 0;
   for (QDLDL_int j = 0; j < Lp[n]; ++j) row_p[Li[j] + 1]++;
   for (QDLDL_int i = 0; i < n; ++i) row_p[i + 1] += row_p[i];
@@ -30,12 +40,23 @@ void cfm_ldl_factored(QDLDL_int n, const QDLDL_int *Lp, const QDLDL_int *Li, con
     for (QDLDL_int j = Lp[c]; j < Lp[c + 1]; ++j) {
       QDLDL_int d = row_p[Li[j]]++;
       row_c[d] = c;
-      row_x[d] = Lx[j];
+      row_src[d] = j;
     }
   for (QDLDL_int i = n; i > 0; --i) row_p[i] = row_p[i - 1];
   row_p[0] = 0;
+  for (QDLDL_int i = 0; i <= n; ++i) map_p[i] = Lp[i];
+  for (QDLDL_int j = 0; j < Lp[n]; ++j) map_i[j] = Li[j];
+  map_n = n;
+}
+
+void cfm_ldl_forget(void) { row_of = 0; }
+
+void cfm_ldl_factored(QDLDL_int n, const QDLDL_int *Lp, const QDLDL_int *Li, const QDLDL_float *Lx) {
+  row_of = 0;
+  if (n < 0 || n > CFM_LDL_N || Lp[n] > CFM_LDL_NNZ) return;
+  if (!same_pattern(n, Lp, Li)) build_map(n, Lp, Li);
+  for (QDLDL_int d = 0; d < Lp[n]; ++d) row_x[d] = Lx[row_src[d]];
   row_of = Lx;
-  row_n = n;
 }
 
 /* sum_j a[j] x[idx[j]] over [b, e), in four partial sums. */
@@ -53,7 +74,7 @@ static inline QDLDL_float dot_gather(const QDLDL_float *a, const QDLDL_int *idx,
   return (s0 + s1) + (s2 + s3);
 }
 
-int cfm_ldl_has_copy(QDLDL_int n, const QDLDL_float *Lx) { return Lx == row_of && n == row_n; }
+int cfm_ldl_has_copy(QDLDL_int n, const QDLDL_float *Lx) { return Lx && Lx == row_of && n == map_n; }
 
 void cfm_ldl_solve(QDLDL_int n, const QDLDL_int *Lp, const QDLDL_int *Li, const QDLDL_float *Lx,
                    const QDLDL_float *Dinv, QDLDL_float *x) {
