@@ -2,7 +2,8 @@
 directory with `make`; its example reproduces the Python driver's plans on the recorded
 ticks (iterates to 1e-8); a C driver checks every error code of bad input and that nothing
 is allocated after create; (slow) example and driver again under AddressSanitizer and
-UndefinedBehaviorSanitizer. The configuration functions it generates equal Pinocchio."""
+UndefinedBehaviorSanitizer; the fast triangular solves (osqp/cfm_ldl.c) equal QDLDL's own. The
+configuration functions it generates equal Pinocchio."""
 import dataclasses
 import os
 import pathlib
@@ -288,6 +289,111 @@ def test_configuration_functions_equal_pinocchio():
     q = pin.randomConfiguration(m, -np.ones(m.nq), np.ones(m.nq))
     q[7:] = np.clip(q[7:], cassie.q_lower, cassie.q_upper)
     assert np.allclose(np.array(contacts(q)).ravel(), cassie.contact_positions(q).ravel(), atol=1e-13)
+
+
+LDL_CHECK = r"""
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include "qdldl.h"
+#include "cfm_ldl.h"
+int example_main(int argc, char **argv);
+extern OSQPInt cfmosqp_linsys_L_p[], cfmosqp_linsys_L_i[];
+extern OSQPFloat cfmosqp_linsys_L_x[], cfmosqp_linsys_Dinv[];
+
+static void qdldl_solve(const QDLDL_float *Lx, QDLDL_float *x) {    /* QDLDL's own solves */
+  QDLDL_Lsolve(CFM_LDL_N, cfmosqp_linsys_L_p, cfmosqp_linsys_L_i, Lx, x);
+  for (int i = 0; i < CFM_LDL_N; ++i) x[i] *= cfmosqp_linsys_Dinv[i];
+  QDLDL_Ltsolve(CFM_LDL_N, cfmosqp_linsys_L_p, cfmosqp_linsys_L_i, Lx, x);
+}
+
+static double rel(const double *a, const double *b, int n) {
+  double d = 0, m = 1;
+  for (int i = 0; i < n; ++i) { d = fmax(d, fabs(a[i] - b[i])); m = fmax(m, fabs(b[i])); }
+  return d / m;
+}
+
+/* r = (L + I) D (L + I)' x - b, relative to |b| */
+static double residual(const double *Lx, const double *x, const double *b) {
+  int n = CFM_LDL_N;
+  const OSQPInt *Lp = cfmosqp_linsys_L_p, *Li = cfmosqp_linsys_L_i;
+  double *y = malloc(sizeof(double) * n), nb = 0, r = 0;
+  for (int c = 0; c < n; ++c) {                       /* y = (L + I)' x */
+    y[c] = x[c];
+    for (OSQPInt j = Lp[c]; j < Lp[c + 1]; ++j) y[c] += Lx[j] * x[Li[j]];
+  }
+  for (int c = 0; c < n; ++c) y[c] /= cfmosqp_linsys_Dinv[c];
+  for (int c = n - 1; c >= 0; --c)                    /* y = (L + I) y, in place from the end */
+    for (OSQPInt j = Lp[c]; j < Lp[c + 1]; ++j) y[Li[j]] += Lx[j] * y[c];
+  for (int i = 0; i < n; ++i) { r = fmax(r, fabs(y[i] - b[i])); nb = fmax(nb, fabs(b[i])); }
+  free(y);
+  return r / nb;
+}
+
+int main(int argc, char **argv) {
+  if (example_main(argc, argv)) return 10;          /* the recorded ticks: OSQP's last factor */
+  int n = CFM_LDL_N, nnz = (int)cfmosqp_linsys_L_p[n];
+  double *b = malloc(sizeof(double) * n), *x = malloc(sizeof(double) * n), *ref = malloc(sizeof(double) * n);
+  double *Lx2 = malloc(sizeof(double) * (nnz ? nnz : 1));
+  srand(1);
+  for (int i = 0; i < n; ++i) b[i] = (double)rand() / RAND_MAX - 0.5;
+  int fast = cfm_ldl_has_copy(n, cfmosqp_linsys_L_x);
+  memcpy(x, b, sizeof(double) * n);
+  QDLDL_solve(n, cfmosqp_linsys_L_p, cfmosqp_linsys_L_i, cfmosqp_linsys_L_x, cfmosqp_linsys_Dinv, x);
+  memcpy(ref, b, sizeof(double) * n);
+  qdldl_solve(cfmosqp_linsys_L_x, ref);
+  printf("fast %d nnz %d rel %.3e residual %.3e qdldl_residual %.3e\n", fast, nnz, rel(x, ref, n),
+         residual(cfmosqp_linsys_L_x, x, b), residual(cfmosqp_linsys_L_x, ref, b));
+  /* another L (the same pattern, other values): the copy must not be used */
+  for (int j = 0; j < nnz; ++j) Lx2[j] = 0.5 * cfmosqp_linsys_L_x[j];
+  memcpy(x, b, sizeof(double) * n);
+  cfm_ldl_solve(n, cfmosqp_linsys_L_p, cfmosqp_linsys_L_i, Lx2, cfmosqp_linsys_Dinv, x);
+  memcpy(ref, b, sizeof(double) * n);
+  qdldl_solve(Lx2, ref);
+  printf("other_l %d exact %d\n", cfm_ldl_has_copy(n, Lx2), !memcmp(x, ref, sizeof(double) * n));
+  /* a factorisation started (and not finished) on the same L: the copy is forgotten */
+  cfm_ldl_forget();
+  memcpy(x, b, sizeof(double) * n);
+  QDLDL_solve(n, cfmosqp_linsys_L_p, cfmosqp_linsys_L_i, cfmosqp_linsys_L_x, cfmosqp_linsys_Dinv, x);
+  memcpy(ref, b, sizeof(double) * n);
+  qdldl_solve(cfmosqp_linsys_L_x, ref);
+  printf("forgotten %d exact %d\n", cfm_ldl_has_copy(n, cfmosqp_linsys_L_x), !memcmp(x, ref, sizeof(double) * n));
+  free(b); free(x); free(ref); free(Lx2);
+  return 0;
+}
+"""
+
+
+def test_fast_ldl_solve_equals_qdldl_on_a_recorded_factor(built):
+    """osqp/cfm_ldl.c (the row-wise copy of L, QDLDL_solve redirected to it) against QDLDL's
+    own column-wise solves, on OSQP's factor of the last recorded tick: 1e-11 relative, and a
+    residual through (L + I) D (L + I)' as small as QDLDL's; a solve with another L and one
+    after cfm_ldl_forget take QDLDL's solves (the same bits)."""
+    shutil.copyfile(built / "example.c", built / "ldl_example.c")
+    (built / "ldl_check.c").write_text(LDL_CHECK)
+    cmd = ["cc", "-O2", "-iquote", "osqp", "-Dmain=example_main", "-c", "-o", "ldl_example.o", "ldl_example.c"]
+    comp = subprocess.run(cmd, cwd=built, capture_output=True, text=True, timeout=300)
+    assert comp.returncode == 0, comp.stderr[-2000:]
+    objs = [o for o in _objects(built) if not pathlib.Path(o).name.startswith("ldl_")]
+    cmd = ["cc", "-O2", "-iquote", "osqp", "-o", "ldl_check", "ldl_check.c", "ldl_example.o", *objs, "-lm"]
+    comp = subprocess.run(cmd, cwd=built, capture_output=True, text=True, timeout=300)
+    assert comp.returncode == 0, comp.stderr[-2000:]
+    run = subprocess.run(["./ldl_check", "ticks.txt"], cwd=built, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    out = {}
+    for line in run.stdout.splitlines():
+        tok = line.split()
+        if tok[:1] in (["fast"], ["other_l"], ["forgotten"]):
+            out[tok[0]] = dict(zip(tok[::2], tok[1::2]))
+    fast, other, forgotten = out["fast"], out["other_l"], out["forgotten"]
+    assert fast["fast"] == "1" and int(fast["nnz"]) > 10000, out      # the fast path, a real factor
+    # the same products summed in another order: the KKT system's conditioning (QDLDL's own
+    # residual is 1e-10 relative) turns the rounding into 2.3e-12 (measured), far below 1e-8
+    assert float(fast["rel"]) <= 1e-11, out
+    assert float(fast["residual"]) <= max(10 * float(fast["qdldl_residual"]), 1e-13), out
+    assert other["other_l"] == "0" and other["exact"] == "1", out
+    assert forgotten == {"forgotten": "0", "exact": "1"}, out
 
 
 def _sanitizers_supported(tmp: pathlib.Path) -> str:
