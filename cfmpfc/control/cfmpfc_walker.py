@@ -10,8 +10,9 @@ Every 2 kHz cycle (``rate_hz``) ``step(t, measurement)``:
    (CfMpfc's own warm start), and hands the plan to the schedule with its measured
    compute time: ``ideal`` puts it in force at once (the simulation waits for the
    solve), ``realtime`` after that much simulated time, the tracker following the
-   previous plan meanwhile. The cold start (CfMpfc's 6 iterations) is solved at
-   ``reset``, before walking begins, and is in force at once in both modes;
+   previous plan meanwhile. The cold start (CfMpfc's 6 iterations) is solved before
+   walking begins (at the end of the start sway, below), and is in force at once in
+   both modes;
 2. tracks the plan in force with :class:`~cfmpfc.control.tracking.PdFeedforward` (8.30).
 
 Springs. The plan is for the fixed-spring model (sec. 8.3). A fixed-spring plant's state
@@ -23,7 +24,17 @@ to the equivalent angles, low-passed at ``deflection_hz`` (below that mode), so 
 springs' static deflection does not bias the tracking; the knee motors also damp the
 knee springs (``TrackingGains.kd_knee_spring``).
 
-Walking time is the planner's gait clock: zero at ``reset``. The operator's ``v_des``
+Gait initiation. Walking from rest with the CoM between the feet, the first single stance
+starts 10 cm off its stance foot with no velocity: the robot falls toward the swing side
+and the whole gait walks on to that side (measured: 20 cm, then 5 cm right of a beam's
+axis). So for ``start_sway_s`` after ``reset`` the standing balance
+(:class:`~cfmpfc.control.standing.StandingController`) sways the CoM in double stance onto
+the stepping-in-place orbit's state at the first lift-off (`alip.orbit_start`), a cubic in
+time, as `MpfcWalker` does; then the cold start is solved on the measured state and
+walking begins.
+
+Walking time is the planner's gait clock: zero when walking begins (at ``reset`` without
+a sway). The operator's ``v_des``
 becomes the planner's walking velocity each tick (forward/lateral; CF-MPFC has no yaw).
 
 Faults never raise. A planner tick that fails, raises, returns a non-finite plan or one
@@ -68,6 +79,7 @@ class CfmpfcWalkerSettings:
     swing_margin: float = 0.03
     swing_margin_behind: float = 0.0        # growth past every far face in x [m]
     swing_margin_drop: float = 0.12         # ... and more past one with a drop >= 10 cm
+    start_sway_s: float = 0.4               # gait initiation sway before walking [s]
     max_expired_s: float = 0.2
     max_bad_s: float = 0.02
     decay_s: float = 0.05
@@ -88,8 +100,8 @@ class CfmpfcWalkerSettings:
                      "decay_s", "foot_margin_x", "foot_margin_open", "roomy_depth",
                      "roomy_back_per_rise",
                      "swing_margin", "swing_margin_drop",
-                     "swing_margin_behind"):
-            zero_ok = "margin" in name or name == "roomy_back_per_rise"
+                     "swing_margin_behind", "start_sway_s"):
+            zero_ok = "margin" in name or name in ("roomy_back_per_rise", "start_sway_s")
             x, low = getattr(self, name), 0.0 if zero_ok else 1e-12
             if not (isinstance(x, (int, float)) and math.isfinite(x) and x >= low):
                 raise ValueError(f"CfmpfcWalkerSettings.{name}: expected "
@@ -204,6 +216,8 @@ class CfmpfcWalker:
     """The protocol controller (module docstring). ``planner`` is a set-up
     :class:`~cfmpfc.control.cfmpfc.CfMpfc`; ``plant`` the model of the measured robot."""
 
+    sways = True          # gait initiation (``start_sway_s``); the split processes do not
+
     def __init__(self, planner, plant, settings: CfmpfcWalkerSettings | None = None,
                  clock=time.perf_counter):
         from cfmpfc.models.cassie import SpringMap
@@ -221,11 +235,22 @@ class CfmpfcWalker:
         self._pv = np.array([plant.v_index(n) for n in plant.motor_names])
         self._alpha = 1.0 - math.exp(-2 * math.pi * s.deflection_hz / s.rate_hz)
         self._clock = clock
+        self._standing = None
+        if s.start_sway_s > 0 and self.sways:
+            from cfmpfc.control.standing import StandingController
+            from cfmpfc.models.alip import orbit_start
+            nlp = planner.nlp
+            wbs = nlp.settings.whole_body
+            self._standing = StandingController(plant)
+            self._first_stance = wbs.gait.first_stance
+            self._orbit = orbit_start(nlp.alip_model, wbs.gait.t_ss, wbs.gait.t_ds,
+                                      wbs.stance_width)
         self.reset(0.0, None)
 
     # -- protocol ------------------------------------------------------------------------
     def reset(self, t: float, measurement: Measurement | None) -> None:
-        self.t0 = float(t)
+        self.t0 = float(t) + (self.settings.start_sway_s if self._standing else 0.0)
+        self._sway = None
         self.planner.reset()
         self.schedule.reset()
         self._in_force: PlanInForce | None = None
@@ -242,7 +267,10 @@ class CfmpfcWalker:
         if measurement is not None:      # the cold start, solved before walking begins
             q, v = np.asarray(measurement.q, float), np.asarray(measurement.v, float)
             if q.shape == (self.plant.nq,) and np.all(np.isfinite(q)) and np.all(np.isfinite(v)):
-                self._plan(t, 0.0, q, v, measurement, {}, cold=True)
+                if self._standing is not None:
+                    self._begin_sway(t, measurement)
+                else:
+                    self._plan(t, 0.0, q, v, measurement, {}, cold=True)
 
     def step(self, t: float, measurement: Measurement) -> Command:
         c0 = self._clock()
@@ -264,6 +292,11 @@ class CfmpfcWalker:
                 or not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
             return self._fallback(t, "bad_measurement", "non-finite or mis-sized state", timings)
         self._last_good_t = t
+        if self._sway is not None:
+            if t < self.t0 - 1e-9:
+                return self._sway_command(t, q, v, meas, c0, timings)
+            self._sway = None                  # the sway is done: the cold start, then walk
+            self._plan(t, 0.0, q, v, meas, timings, cold=True)
         status, detail = "ok", ""
         tw = t - self.t0
         if self.schedule.due(t):
@@ -369,6 +402,37 @@ class CfmpfcWalker:
         self._debug["tracking_error"] = self._err_max     # since the previous tick
         self._err_max = 0.0
         return status, detail
+
+    # -- gait initiation -------------------------------------------------------------------
+    def _begin_sway(self, t, meas) -> None:
+        """Walking from rest with the CoM between the feet, the first single stance starts
+        10 cm off the stance foot with no velocity: the robot falls toward the swing side
+        and walks on 10-20 cm to that side (off a beam's axis). So first, in double stance,
+        the standing balance sways the CoM onto the stepping-in-place orbit's state at the
+        first lift-off (`alip.orbit_start`), a cubic in time, as `MpfcWalker` does."""
+        self._standing.reset(t, meas)
+        feet = self.plant.contact_positions(np.asarray(meas.q, float)).reshape(2, 2, 3).mean(1)
+        st = self._first_stance
+        e = feet[st, :2] - feet[1 - st, :2]
+        e /= max(np.linalg.norm(e), 1e-9)                 # lateral: toward the stance foot
+        com = self._standing.com_ref                       # over the middle of the feet
+        y0 = float(e @ (com - feet[st, :2]))
+        self._sway = (t, e, com - y0 * e, y0)
+
+    def _sway_command(self, t, q, v, meas, c0, timings) -> Command:
+        t_begin, e, base, y0 = self._sway
+        y1, v1 = self._orbit
+        T = self.settings.start_sway_s
+        s = min(max((t - t_begin) / T, 0.0), 1.0)
+        # cubic Hermite: y(0) = y0, y'(0) = 0, y(1) = y1, y'(1) = v1 T
+        y = (2 * s**3 - 3 * s**2 + 1) * y0 + (-2 * s**3 + 3 * s**2) * y1 + (s**3 - s**2) * v1 * T
+        vy = ((6 * s**2 - 6 * s) * y0 + (-6 * s**2 + 6 * s) * y1 + (3 * s**2 - 2 * s) * v1 * T) / T
+        self._standing.com_ref = base + y * e
+        self._standing.vcom_ref = vy * e
+        cmd = self._standing.step(t, meas)
+        self._last_u = cmd.u
+        timings["total"] = self._clock() - c0
+        return Command(cmd.u, "ok", False, timings, detail="start sway")
 
     def _fallback(self, t, status, detail, timings) -> Command:
         bad = max(0.0, t - self._last_good_t)

@@ -77,6 +77,7 @@ class StandingController:
 
     def reset(self, t: float, measurement: Measurement | None) -> None:
         self._last_u, self._last_good_t, self.com_ref = self.u_ff.copy(), t, None
+        self.vcom_ref = np.zeros(2)                  # a moving reference (a sway) sets both
         if measurement is not None and np.all(np.isfinite(measurement.q)):
             feet = self.cassie.contact_positions(measurement.q)
             self.com_ref = feet[:, :2].mean(0)       # over the middle of the feet
@@ -91,7 +92,7 @@ class StandingController:
             self.com_ref = c.contact_positions(q)[:, :2].mean(0)
         R = pin.Quaternion(q[3:7]).matrix()
         force = np.zeros(3)
-        force[:2] = s.com_kp * (self.com_ref - com[:2]) - s.com_kd * vcom[:2]
+        force[:2] = s.com_kp * (self.com_ref - com[:2]) + s.com_kd * (self.vcom_ref - vcom[:2])
         torque = -s.tilt_kp * pin.log3(R) - s.tilt_kd * (R @ v[3:6])
         W = np.zeros(c.nv)
         W[:3], W[3:6] = R.T @ force, R.T @ torque          # free-flyer rows: pelvis frame

@@ -48,7 +48,7 @@ from cfmpfc.control.osc_outputs import (ComOutput, Gains, JointOutput, PelvisOri
 from cfmpfc.control.protocol import Command, Measurement, PlannerSchedule
 from cfmpfc.control.swing import SwingSettings, SwingTrajectory
 from cfmpfc.estimation.alip_kf import AlipKalmanFilter, AlipKfSettings
-from cfmpfc.models.alip import AlipModel, Stance, gait_reference, nominal_step
+from cfmpfc.models.alip import AlipModel, Stance, nominal_step, orbit_start
 from cfmpfc.models.cassie_kinematics import SIDES, CassieKinematics
 from cfmpfc.terrain import ConvexFoothold, FootholdSet
 from cfmpfc.transcription.alip_mpfc import MpfcSettings
@@ -282,14 +282,8 @@ def _x_gaps(f: np.ndarray, g: np.ndarray, y0: float, y1: float, samples: int = 7
 
 
 def _orbit_start(ms: MpfcSettings) -> tuple[float, float]:
-    """Lateral CoM offset from the left foot and velocity at the start of left single
-    stance on the stepping-in-place period-2 orbit (eqs. 5.2, 5.10)."""
-    model = AlipModel(ms.mass, ms.height)
-    A, B = model.step_to_step(ms.t_ss, ms.t_ds, ms.reset)
-    x_end = gait_reference(A, B, nominal_step((0, 0), ms.t_s2s, ms.step_width, Stance.LEFT),
-                           nominal_step((0, 0), ms.t_s2s, ms.step_width, Stance.RIGHT))
-    x0 = model.Ad(-ms.t_ss) @ x_end
-    return float(x0[1]), float(-x0[2] / (ms.mass * ms.height))
+    """The orbit's CoM offset and velocity at the first lift-off (`alip.orbit_start`)."""
+    return orbit_start(AlipModel(ms.mass, ms.height), ms.t_ss, ms.t_ds, ms.step_width, ms.reset)
 
 
 def footstep_height_lookup(p, meas) -> np.ndarray:

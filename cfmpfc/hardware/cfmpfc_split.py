@@ -75,7 +75,10 @@ def plan_of(msg: lcmt.cfmpfc_output_t, model, t0: float) -> PlanInForce:
 
 
 class CfmpfcPlannerHalf(CfmpfcWalker):
-    """The planner: one :meth:`plan_tick` per state message, no tracking."""
+    """The planner: one :meth:`plan_tick` per state message, no tracking. The halves walk
+    from rest (no start sway): the sway is tracking, and the two clocks must agree."""
+
+    sways = False
 
     def plan_tick(self, t: float, meas, utime: int, packet_count: int):
         """The new plan as a message if one came into force on this state, else None."""
@@ -119,6 +122,8 @@ class _LatestPlan:
 
 class CfmpfcTrackerHalf(CfmpfcWalker):
     """PD + feedforward on the plans of CFMPFC_OUTPUT (``measurement.extras["plan"]``)."""
+
+    sways = False
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)

@@ -176,3 +176,16 @@ def gait_reference(A_s2s: np.ndarray, B_s2s: np.ndarray, step_n: np.ndarray,
     """Period-2 state reached by the nominal steps ``step_n, step_n1`` (eqs. 5.2a, 5.10)."""
     rhs = A_s2s @ B_s2s @ step_n + B_s2s @ step_n1
     return np.linalg.solve(np.eye(4) - A_s2s @ A_s2s, rhs)
+
+
+def orbit_start(model: AlipModel, t_ss: float, t_ds: float, step_width: float,
+                kind=ResetDiscretisation.SPLIT) -> tuple[float, float]:
+    """Lateral CoM offset from the left foot [m] and lateral CoM velocity [m/s] at the start
+    of left single stance on the stepping-in-place period-2 orbit (eqs. 5.2, 5.10): where a
+    gait initiation sway must bring the CoM before the right foot lifts."""
+    A, B = model.step_to_step(t_ss, t_ds, kind)
+    t_s2s = t_ss + t_ds
+    x_end = gait_reference(A, B, nominal_step((0, 0), t_s2s, step_width, Stance.LEFT),
+                           nominal_step((0, 0), t_s2s, step_width, Stance.RIGHT))
+    x0 = model.Ad(-t_ss) @ x_end
+    return float(x0[1]), float(-x0[2] / (model.mass * model.height))

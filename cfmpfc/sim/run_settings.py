@@ -146,6 +146,8 @@ class RunSettings:
     goal_x: float | None = None                  # pelvis x of success (None: the scene's)
     heading_gain: float = 0.0                     # [1/s] yaw rate += gain * heading error
     heading: float = 0.0                          # [rad] heading held when the gain > 0
+    lateral_gain: float = 0.0                     # [1/s] v_y += gain * (path_y - pelvis y)
+    path_y: float = 0.0                           # [m] the line (along x) the operator keeps
     stop_at_goal: bool = True                     # False: run the whole duration
     falls: FallCriteria = field(default_factory=FallCriteria)
     faults: Faults = field(default_factory=Faults)
@@ -172,6 +174,11 @@ class RunSettings:
                              f"{self.heading_gain!r}")
         if not math.isfinite(self.heading):
             raise ValueError(f"heading: expected a finite angle, got {self.heading!r}")
+        if not (math.isfinite(self.lateral_gain) and self.lateral_gain >= 0):
+            raise ValueError(f"lateral_gain: expected a finite gain >= 0, got "
+                             f"{self.lateral_gain!r}")
+        if not math.isfinite(self.path_y):
+            raise ValueError(f"path_y: expected a finite y, got {self.path_y!r}")
         if self.goal_x is not None and not math.isfinite(self.goal_x):
             raise ValueError(f"goal_x: expected a finite x or None, got {self.goal_x!r}")
 

@@ -237,7 +237,10 @@ class ClosedLoop:
     # --- helpers ----------------------------------------------------------------------------
     def _operator(self, t: float) -> WalkCommand:
         """The scheduled command; with ``heading_gain`` the operator also steers the yaw
-        rate in proportion to the heading error (thesis 5.3.1)."""
+        rate in proportion to the heading error (thesis 5.3.1), with ``lateral_gain`` the
+        lateral velocity in proportion to the pelvis's offset from the line y = ``path_y``
+        (as a joystick user keeps a robot on a beam: the gait's lateral position is
+        otherwise neutral, every disturbance shifts it for good)."""
         s = self.settings
         command = s.commands(t)
         if s.heading_gain > 0:
@@ -245,6 +248,13 @@ class ClosedLoop:
             yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
             error = math.remainder(s.heading - yaw, 2 * math.pi)
             command = WalkCommand(command.v_des, command.yaw_rate + s.heading_gain * error)
+        if s.lateral_gain > 0:           # world y error, into the pelvis-yaw frame
+            w, x, y, z = self.sim.data.qpos[3:7]
+            yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+            dv = s.lateral_gain * (s.path_y - float(self.sim.data.qpos[1]))
+            vx, vy = command.v_des
+            command = WalkCommand((vx + math.sin(yaw) * dv, vy + math.cos(yaw) * dv),
+                                  command.yaw_rate)
         return command
 
     def _faulty(self, meas: Measurement, t: float) -> Measurement:

@@ -58,16 +58,24 @@ from cfmpfc.transcription.whole_body_layout import (KIN_CON, CostWeights, RowBlo
                                                     WholeBodySettings)
 
 INF = np.inf
+# Stance width l: table D.1 prints 0.2 m; 0.15 m is the thesis's simulation value for ALIP
+# MPFC (table B.4). With 0.2 the 23 cm beam (17 cm of footholds) pins one foot at an
+# edge every step and the gait tilts off it (closed loop in MuJoCo: 0 of 3 starts; with
+# 0.15 it crosses, see the README); the nominal pose, path and steps all follow l.
+STANCE_WIDTH = 0.15
+
+
 def _default_whole_body() -> WholeBodySettings:
     weights = CostWeights()
     if "foothold" in {f.name for f in dataclasses.fields(CostWeights)}:
         weights = dataclasses.replace(weights, foothold=0.0)   # footstep variables instead
-    return WholeBodySettings(gait=GaitSettings(t_start=0.0), weights=weights)
+    return WholeBodySettings(gait=GaitSettings(t_start=0.0), weights=weights,
+                             stance_width=STANCE_WIDTH)
 
 
 @dataclass(frozen=True)
 class CascadedSettings:
-    """CF-MPFC problem. Defaults: thesis tables D.1 and D.3."""
+    """CF-MPFC problem. Defaults: thesis tables D.1 and D.3 (the stance width: ``STANCE_WIDTH``)."""
 
     footsteps: int = 4                       # N, the stance foot included
     Q: tuple = (4.0, 4.0, 4.0, 4.0)

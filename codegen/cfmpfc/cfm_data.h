@@ -5,7 +5,7 @@
 
 #include "cfmpfc_cassie.h"
 
-#define CFM_LAYOUT_HASH "3a5b319819129c9562b1f6e2"
+#define CFM_LAYOUT_HASH "90459adf9627700c2301ad30"
 #define CFM_VERSION 1
 #define CFM_K 16
 #define CFM_NT 3
@@ -82,7 +82,7 @@
 #define CFM_T_S2S (0.4)
 #define CFM_MU (0.6)
 #define CFM_PELVIS_HEIGHT (0.95)
-#define CFM_STANCE_WIDTH (0.2)
+#define CFM_STANCE_WIDTH (0.15)
 #define CFM_SWING_HEIGHT (0.08)
 #define CFM_SWING_DECAY (0.8)
 #define CFM_W_SWING (4000.0)
@@ -91,7 +91,7 @@
 #define CFM_MIN_SEPARATION (0.12)
 #define CFM_VX (0.5)
 #define CFM_VY (0.0)
-#define CFM_ALIP_OMEGA (3.445709193271315)
+#define CFM_ALIP_OMEGA (3.4462074710064616)
 #define CFM_ALIP_MG (326.7907200000001)
 #define CFM_Z_SLAB (0.0001)
 #define CFM_OPEN (10000.0)

@@ -1,4 +1,5 @@
-"""The CF-MPFC walker without MuJoCo: planner timing (ideal, and real time delayed by the
+"""The CF-MPFC walker without MuJoCo (the gait initiation sway off; its closed-loop test is
+tests/control/test_cfmpfc_start.py): planner timing (ideal, and real time delayed by the
 measured compute time of a fake planner with a known delay), faults that keep the plan in
 force, bad measurements, an expired plan, footholds eroded for the foot, and settings."""
 import numpy as np
@@ -102,7 +103,8 @@ def test_plans_take_effect_after_their_compute_time(cassie, timing):
     clock = FakeClock()
     delay = 0.012
     planner = FakePlanner(cassie, clock, delay)
-    walker = CfmpfcWalker(planner, cassie, CfmpfcWalkerSettings(planner_hz=20.0, timing=timing),
+    walker = CfmpfcWalker(planner, cassie,
+                          CfmpfcWalkerSettings(planner_hz=20.0, timing=timing, start_sway_s=0.0),
                           clock=clock)
     times, index, cmds = drive(walker, cassie, 0.3)
     # the cold start (index 0) is solved at reset, before walking, and in force at once
@@ -121,7 +123,8 @@ def test_plans_take_effect_after_their_compute_time(cassie, timing):
 def test_as_fast_as_it_solves(cassie):
     clock = FakeClock()
     planner = FakePlanner(cassie, clock, 0.0173)
-    walker = CfmpfcWalker(planner, cassie, CfmpfcWalkerSettings(planner_hz=None, timing="realtime"),
+    walker = CfmpfcWalker(planner, cassie, CfmpfcWalkerSettings(planner_hz=None, timing="realtime",
+                                                                start_sway_s=0.0),
                           clock=clock)
     drive(walker, cassie, 0.2)
     ticks = np.array([t for t, _ in planner.calls[1:]])
@@ -132,7 +135,8 @@ def test_as_fast_as_it_solves(cassie):
 def test_faults_keep_the_plan_in_force_and_say_so(cassie):
     clock = FakeClock()
     planner = FakePlanner(cassie, clock, 0.0, script={2: "fail", 3: "nan", 4: "raise"})
-    walker = CfmpfcWalker(planner, cassie, CfmpfcWalkerSettings(planner_hz=20.0), clock=clock)
+    walker = CfmpfcWalker(planner, cassie, CfmpfcWalkerSettings(planner_hz=20.0, start_sway_s=0.0),
+                          clock=clock)
     times, index, cmds = drive(walker, cassie, 0.3)
     status_at = {round(t, 4): c.status for t, c in zip(times, cmds)}
     assert status_at[0.05] == "ok" and index[int(0.05 / 5e-4)] == 1
@@ -150,7 +154,8 @@ def test_faults_keep_the_plan_in_force_and_say_so(cassie):
 def test_bad_measurement_decays_and_stops(cassie):
     clock = FakeClock()
     planner = FakePlanner(cassie, clock, 0.0)
-    walker = CfmpfcWalker(planner, cassie, CfmpfcWalkerSettings(planner_hz=20.0), clock=clock)
+    walker = CfmpfcWalker(planner, cassie, CfmpfcWalkerSettings(planner_hz=20.0, start_sway_s=0.0),
+                          clock=clock)
     good = measurement(cassie, 0.0)
 
     def meas(t):
@@ -172,7 +177,8 @@ def test_bad_measurement_decays_and_stops(cassie):
 def test_plan_running_out_is_held_then_stops(cassie):
     clock = FakeClock()
     planner = FakePlanner(cassie, clock, 0.0, script={k: "fail" for k in range(1, 100)})
-    walker = CfmpfcWalker(planner, cassie, CfmpfcWalkerSettings(planner_hz=20.0), clock=clock)
+    walker = CfmpfcWalker(planner, cassie, CfmpfcWalkerSettings(planner_hz=20.0, start_sway_s=0.0),
+                          clock=clock)
     times, _, cmds = drive(walker, cassie, 1.1)
     # the cold-start plan ends at 0.8 s; then its last knot is held for max_expired_s
     late = [c for t, c in zip(times, cmds) if 0.81 < t < 0.99]
@@ -259,4 +265,6 @@ def test_settings_are_validated():
         CfmpfcWalkerSettings(foot_margin_x=-0.1)
     with pytest.raises(ValueError, match="rate_hz"):
         CfmpfcWalkerSettings(rate_hz=0.0)
+    with pytest.raises(ValueError, match="start_sway_s"):
+        CfmpfcWalkerSettings(start_sway_s=-0.1)
     CfmpfcWalkerSettings(swing_margin=0.0, swing_margin_behind=0.0)      # margins may be 0

@@ -5,7 +5,7 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from cfmpfc.models.alip import (AlipModel, ResetDiscretisation, Stance, VelocitySubspace,
-                                gait_reference, nominal_step)
+                                gait_reference, nominal_step, orbit_start)
 
 MODEL = AlipModel(mass=32.0, height=0.85)
 
@@ -107,6 +107,23 @@ def test_gait_reference_is_a_period_two_orbit_of_the_nominal_steps():
     np.testing.assert_allclose(A @ x1 + B @ s1, x0, atol=1e-9)
     sub = VelocitySubspace(A, B, 0.4)
     assert np.linalg.norm(sub.projection(0) @ (x0 - sub.offset(0, v))) < 1e-9
+
+
+@pytest.mark.parametrize("width", [0.15, 0.2])
+def test_orbit_start_is_the_mirror_symmetric_stepping_in_place_state(width):
+    """From the returned lift-off state, integrating left single stance (eq. 4.11) and the
+    double stance onto the right foot (lateral CoP on it at once: the split reset's
+    coronal ZOH) lands on the mirror image relative to the right foot."""
+    y, vy = orbit_start(MODEL, 0.3, 0.1, width)
+    assert -width / 2 < y < 0 < vy                 # between the feet, moving to the left foot
+    m, g, H = MODEL.mass, MODEL.gravity, MODEL.height
+    x0 = np.array([0.0, y, -vy * m * H, 0.0])
+    ss = solve_ivp(lambda t, x: [x[3] / (m * H), -x[2] / (m * H), -m * g * x[1], m * g * x[0]],
+                   (0, 0.3), x0, rtol=1e-12, atol=1e-12).y[:, -1]
+    right = np.array([0.0, -width, 0.0])
+    x1 = _integrate_double_stance(ss, np.zeros(3), right, 0.1, lambda t: 1.0)
+    x1[:2] -= right[:2]
+    np.testing.assert_allclose([x1[1], -x1[2] / (m * H)], [-y, -vy], atol=1e-9)
 
 
 def test_nominal_step_keeps_lateral_velocity_term():

@@ -298,7 +298,36 @@ def test_yaw_frame_velocity_against_pinocchio():
         assert out[k] == pytest.approx((Rz.T @ world)[:2], abs=1e-12)
 
 
+def test_lateral_hold_steers_the_lateral_velocity(loop):
+    """Started 4 cm left of the line y = 0 and yawed 0.3 rad: the operator adds gain * 4 cm
+    toward the line, expressed in the pelvis-yaw frame."""
+    seen = []
+
+    class Sees(Counting):
+        def step(self, t, m):
+            seen.append(m.command.v_des)
+            return Command(np.zeros(10))
+
+    q0 = loop.cassie.nominal_configuration()
+    q0[1] += 0.04
+    q0[3:7] = pin.Quaternion(pin.rpy.rpyToMatrix(0, 0, 0.3)).coeffs()
+    with_settings(loop, duration=0.01, lateral_gain=2.0,
+                  commands=CommandSchedule.constant((0.3, 0.05)))
+    loop.run(Sees(1000.0), q0=q0)
+    dv_world = np.array([0.0, -2.0 * 0.04])
+    R = pin.rpy.rpyToMatrix(0, 0, 0.3)[:2, :2]
+    assert np.asarray(seen[0]) == pytest.approx(np.array([0.3, 0.05]) + R.T @ dv_world, abs=1e-6)
+    with_settings(loop, duration=0.01, commands=CommandSchedule.constant((0.3, 0.05)))
+    seen.clear()
+    loop.run(Sees(1000.0), q0=q0)
+    assert tuple(seen[0]) == (0.3, 0.05)                      # no gain: the schedule only
+
+
 def test_settings_validate():
+    with pytest.raises(ValueError, match="lateral_gain"):
+        RunSettings(lateral_gain=-1.0)
+    with pytest.raises(ValueError, match="path_y"):
+        RunSettings(path_y=float("nan"))
     with pytest.raises(ValueError, match="duration"):
         RunSettings(duration=0)
     with pytest.raises(ValueError, match="commands"):

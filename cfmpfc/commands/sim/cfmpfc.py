@@ -27,6 +27,7 @@ JSON (--json PATH): the fields of `sim mpfc` ({"terrain", "seed", "success", "re
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import pathlib
 
 import numpy as np
@@ -38,6 +39,10 @@ V_DES = (0.5, 0.0)          # the planner's walking velocity (WholeBodySettings.
 # iterations) the plans' touchdown rows keep ~3 cm violations in closed loop and the swing
 # toe runs into the 20 cm block's face
 PLANNER_BACKEND = "hpipm"
+# The operator holds the line the course is built on (RunSettings.lateral_gain): the gait's
+# lateral position is neutral, so the start's transient and every disturbance move the
+# whole gait sideways for good; the 23 cm beam leaves the feet +-2.5 cm of it
+LATERAL_GAIN = 1.0
 # flat: a forward velocity command that changes (t_start, vx, vy, yaw rate)
 FLAT_COMMANDS = ((0.0, 0.3, 0.0, 0.0), (3.0, 0.5, 0.0, 0.0), (6.0, 0.2, 0.0, 0.0),
                  (9.0, 0.4, 0.0, 0.0))
@@ -69,12 +74,14 @@ def make_walker(terrain, plant, timing: str = "ideal", planner_hz: float | None 
 
 def cfmpfc_scene(name: str, seed: int = 0, v_des=None, seconds: float | None = None):
     """The scene (cfmpfc.sim.scenes) for CF-MPFC: the planner's 0.5 m/s by default; flat
-    is the changing-velocity walk (CF-MPFC plans forward walking, no yaw)."""
+    is the changing-velocity walk (CF-MPFC plans forward walking, no yaw); the operator
+    holds the course's line (``LATERAL_GAIN``)."""
     from dataclasses import replace
 
     from cfmpfc.sim.runner import CommandSchedule
     from cfmpfc.sim.scenes import build_scene
     scene = build_scene(name, seed, V_DES if v_des is None else v_des, seconds)
+    scene = replace(scene, lateral_gain=LATERAL_GAIN)
     if name == "flat" and v_des is None:
         scene = replace(scene, commands=CommandSchedule(FLAT_COMMANDS), goal=False,
                         duration=FLAT_SECONDS if seconds is None else float(seconds))
@@ -91,6 +98,8 @@ def run_cfmpfc(scene, timing: str = "ideal", planner_hz: float | None = 20.0,
     loop = ClosedLoop(scene.terrain, RunSettings(duration=scene.duration, commands=scene.commands,
                                                  stop_at_goal=scene.goal, springs=springs,
                                                  faults=faults or Faults(),
+                                                 lateral_gain=scene.lateral_gain,
+                                                 path_y=float(scene.terrain.start[1]),
                                                  start_offset=start_offset), source=source)
     walker = make_walker(scene.terrain, loop.cassie, timing, planner_hz,
                          walker=walker_settings, backend=backend)
@@ -241,6 +250,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--v-des", type=float, nargs=2, default=None, metavar=("VX", "VY"),
                    help="commanded velocity (default 0.5 0; flat: a changing schedule)")
     p.add_argument("--springs", action="store_true", help="simulate the leaf springs")
+    p.add_argument("--lateral-gain", type=float, default=None, metavar="G",
+                   help=f"the operator's lateral velocity per metre off the course's line "
+                        f"[1/s] ({LATERAL_GAIN:g}; 0: none)")
     p.add_argument("--backend", default=PLANNER_BACKEND, choices=("hpipm", "osqp", "c"),
                    help="the planner's QP path: hpipm (exact, default), osqp (20 + 20 "
                         "iterations) or c (the generated C solver of the osqp path)")
@@ -273,6 +285,10 @@ def main(args: argparse.Namespace) -> int:
         return 2
     try:
         scene = cfmpfc_scene(args.terrain, args.seed, args.v_des, args.seconds)
+        if args.lateral_gain is not None:
+            if not (np.isfinite(args.lateral_gain) and args.lateral_gain >= 0):
+                raise ValueError(f"--lateral-gain: expected a gain >= 0, got {args.lateral_gain}")
+            scene = dataclasses.replace(scene, lateral_gain=args.lateral_gain)
     except ValueError as exc:
         print(f"cfmpfc sim cfmpfc: {exc}")
         return 2
@@ -280,7 +296,8 @@ def main(args: argparse.Namespace) -> int:
     rate = f"{hz:g} Hz" if hz else "as fast as it solves"
     print(f"scene {scene.name}{seed}: {len(scene.terrain.footholds)} footholds, "
           f"{scene.duration:.1f} s at most; CF-MPFC ({args.backend}) at {rate}, timing {args.timing}, "
-          f"{'spring' if args.springs else 'fixed-spring'} plant")
+          f"{'spring' if args.springs else 'fixed-spring'} plant; operator lateral hold "
+          f"{scene.lateral_gain:g} 1/s")
     source = None
     if args.estimation and not args.springs:
         print("cfmpfc sim cfmpfc: --estimation needs --springs (the estimator's leg "
