@@ -294,9 +294,9 @@ class CfmpfcWalker:
         self._last_good_t = t
         if self._sway is not None:
             if t < self.t0 - 1e-9:
-                return self._sway_command(t, q, v, meas, c0, timings)
+                return self._sway_command(t, meas, c0, timings)
             self._sway = None                  # the sway is done: the cold start, then walk
-            self._plan(t, 0.0, q, v, meas, timings, cold=True)
+            self._plan(t, 0.0, q, v, meas, {}, cold=True)    # not a tick, as at reset
         status, detail = "ok", ""
         tw = t - self.t0
         if self.schedule.due(t):
@@ -405,11 +405,8 @@ class CfmpfcWalker:
 
     # -- gait initiation -------------------------------------------------------------------
     def _begin_sway(self, t, meas) -> None:
-        """Walking from rest with the CoM between the feet, the first single stance starts
-        10 cm off the stance foot with no velocity: the robot falls toward the swing side
-        and walks on 10-20 cm to that side (off a beam's axis). So first, in double stance,
-        the standing balance sways the CoM onto the stepping-in-place orbit's state at the
-        first lift-off (`alip.orbit_start`), a cubic in time, as `MpfcWalker` does."""
+        """Start the sway (module doc, "Gait initiation") along the line between the feet:
+        ``e`` points to the first stance foot, ``y`` is the CoM's offset from it along ``e``."""
         self._standing.reset(t, meas)
         feet = self.plant.contact_positions(np.asarray(meas.q, float)).reshape(2, 2, 3).mean(1)
         st = self._first_stance
@@ -419,7 +416,8 @@ class CfmpfcWalker:
         y0 = float(e @ (com - feet[st, :2]))
         self._sway = (t, e, com - y0 * e, y0)
 
-    def _sway_command(self, t, q, v, meas, c0, timings) -> Command:
+    def _sway_command(self, t, meas, c0, timings) -> Command:
+        """The standing balance on the sway's CoM reference at ``t``."""
         t_begin, e, base, y0 = self._sway
         y1, v1 = self._orbit
         T = self.settings.start_sway_s

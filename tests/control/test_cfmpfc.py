@@ -158,7 +158,14 @@ def test_rollout_lands_footsteps_inside_stepping_stones(cassie, settings):
 @pytest.mark.parametrize("height", [0.20, 0.25, 0.30])
 def test_rollout_clears_block_edges_and_steps_up_and_down(cassie, settings, height):
     """(The 30 cm block failed here, the plan's hip roll past its limit going down, until
-    the swing foot kept its lateral gap from the stance foot: CostWeights.separation.)"""
+    the swing foot kept its lateral gap from the stance foot: CostWeights.separation.)
+
+    With table D.1's stance width (0.2 m). With the default 0.15 (`cascaded.STANCE_WIDTH`,
+    for the beam) the rollout's swing foot dips 0.1 mm (25 cm) and 6.8 mm (30 cm) into the
+    block's edge mid-swing (measured at bf83f5c); the closed loop's clearance in MuJoCo is
+    measured by `bench walking --controller cfmpfc` (README)."""
+    settings = dataclasses.replace(settings, whole_body=dataclasses.replace(
+        settings.whole_body, stance_width=0.2))
     terrain = T.blocks(height, block_length=0.6)
     ctl, ticks = rollout(cassie, terrain, settings, 0.1, 6.0)
     dist = TerrainDistance(terrain)

@@ -22,8 +22,13 @@ def cascaded_qp(cassie):
     from cfmpfc.control.cfmpfc import CfMpfc, plan_state_at
     from cfmpfc.commands.profile.cfmpfc import terrain_of
     from cfmpfc.transcription.cascaded import CascadedNlp
+    import dataclasses
+
+    from cfmpfc.transcription.cascaded import CascadedSettings
     terrain, x0 = terrain_of("stones", 1)
-    nlp = CascadedNlp(cassie, terrain)
+    base = CascadedSettings()     # table D.1's stance width: the instance these tests were set on
+    nlp = CascadedNlp(cassie, terrain, dataclasses.replace(
+        base, whole_body=dataclasses.replace(base.whole_body, stance_width=0.2)))
     ctl = CfMpfc(nlp)
     q = cassie.nominal_configuration(stance_width=0.2, pelvis_height=0.95)
     q[0] += x0

@@ -175,7 +175,9 @@ def result_json(scene, record, loop, timing: str) -> dict:
     tim = record.timings
     plan = np.asarray(tim.get("plan", np.full(len(record.t), np.nan)), float)
     track = np.asarray(tim.get("track", np.full(len(record.t), np.nan)), float)
-    ticks = int(np.isfinite(plan).sum())
+    ticked = np.flatnonzero(np.isfinite(plan))
+    ticks = len(ticked)
+    walking_s = s["sim_s"] - (float(record.t[ticked[0]]) if ticks else 0.0)   # after a sway
     errors = touchdown_errors(record)
     return {"terrain": scene.name, "seed": scene.seed, "success": s["success"],
             "reason": s["reason"], "sim_s": s["sim_s"], "distance_m": s["distance_m"],
@@ -185,7 +187,7 @@ def result_json(scene, record, loop, timing: str) -> dict:
             "osc_us": _stat(track, 1e6, ("median", "p99", "max")),
             "mpfc_ms": _stat(plan, 1e3, ("median", "p99", "max")),
             "timing": timing, "solve_ms": _stat(plan, 1e3),
-            "planner_hz": ticks / s["sim_s"] if s["sim_s"] > 0 else None,
+            "planner_hz": ticks / walking_s if ticks and walking_s > 0 else None,
             "touchdown_error_m": {"mean": float(errors.mean()) if len(errors) else None,
                                   "max": float(errors.max()) if len(errors) else None},
             "min_clearance_m": min_clearance(record, loop), "max_step_m": max_step(record)}
