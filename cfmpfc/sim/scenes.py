@@ -57,8 +57,8 @@ class Scene:
     seed: int | None = None
     goal: bool = True                    # success = crossing terrain.goal_x
     heading_gain: float = 0.0            # [1/s] the operator steers the yaw rate to x
-    lateral_gain: float = 0.0            # [1/s] ... and the lateral velocity to y = start y
     terrain_changes: tuple = ()          # TerrainChange: boxes that move (obstacles)
+    lateral_gain: float = 0.0            # [1/s] the operator steers v_y to y = start y
 
 
 def _duration(terrain: Terrain, vx: float) -> float:

@@ -104,10 +104,12 @@ def test_bench_walking_runs_cfmpfc_in_closed_loop(tmp_path, capsys):
     """`bench walking --controller cfmpfc`: the CF-MPFC closed loop of `sim cfmpfc`, with its
     touchdown error and MuJoCo clearance in the table and the JSON."""
     from cfmpfc.commands.bench.walking import CFMPFC_SCENES
+    from cfmpfc.control.cfmpfc_walker import CfmpfcWalkerSettings
 
     out = tmp_path / "walk.json"
+    seconds = CfmpfcWalkerSettings().start_sway_s + 0.6      # the start sway, then 0.6 s
     assert main(["bench", "walking", "--controller", "cfmpfc", "--trials", "0", "--seconds",
-                 "0.6", "--jobs", "1", "--results", str(tmp_path / "r.jsonl"), "--json",
+                 f"{seconds:g}", "--jobs", "1", "--results", str(tmp_path / "r.jsonl"), "--json",
                  str(out), "--no-progress"]) == 0
     runs = json.loads(out.read_text())["runs"]
     assert [r["terrain"] for r in runs] == list(CFMPFC_SCENES)
