@@ -56,6 +56,7 @@ import numpy as np
 
 from cfmpfc.control.protocol import TIMING_MODES, Command, Measurement, PlannerSchedule
 from cfmpfc.control.tracking import PdFeedforward, PlanSpline, TrackingGains
+from cfmpfc.models.alip import orbit_start, sway
 
 
 @dataclass(frozen=True)
@@ -238,7 +239,6 @@ class CfmpfcWalker:
         self._standing = None
         if s.start_sway_s > 0 and self.sways:
             from cfmpfc.control.standing import StandingController
-            from cfmpfc.models.alip import orbit_start
             nlp = planner.nlp
             wbs = nlp.settings.whole_body
             self._standing = StandingController(plant)
@@ -419,12 +419,7 @@ class CfmpfcWalker:
     def _sway_command(self, t, meas, c0, timings) -> Command:
         """The standing balance on the sway's CoM reference at ``t``."""
         t_begin, e, base, y0 = self._sway
-        y1, v1 = self._orbit
-        T = self.settings.start_sway_s
-        s = min(max((t - t_begin) / T, 0.0), 1.0)
-        # cubic Hermite: y(0) = y0, y'(0) = 0, y(1) = y1, y'(1) = v1 T
-        y = (2 * s**3 - 3 * s**2 + 1) * y0 + (-2 * s**3 + 3 * s**2) * y1 + (s**3 - s**2) * v1 * T
-        vy = ((6 * s**2 - 6 * s) * y0 + (-6 * s**2 + 6 * s) * y1 + (3 * s**2 - 2 * s) * v1 * T) / T
+        y, vy = sway(t - t_begin, self.settings.start_sway_s, y0, *self._orbit)
         self._standing.com_ref = base + y * e
         self._standing.vcom_ref = vy * e
         cmd = self._standing.step(t, meas)

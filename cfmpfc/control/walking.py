@@ -48,7 +48,7 @@ from cfmpfc.control.osc_outputs import (ComOutput, Gains, JointOutput, PelvisOri
 from cfmpfc.control.protocol import Command, Measurement, PlannerSchedule
 from cfmpfc.control.swing import SwingSettings, SwingTrajectory
 from cfmpfc.estimation.alip_kf import AlipKalmanFilter, AlipKfSettings
-from cfmpfc.models.alip import AlipModel, Stance, nominal_step, orbit_start
+from cfmpfc.models.alip import AlipModel, Stance, nominal_step, orbit_start, sway
 from cfmpfc.models.cassie_kinematics import SIDES, CassieKinematics
 from cfmpfc.terrain import ConvexFoothold, FootholdSet
 from cfmpfc.transcription.alip_mpfc import MpfcSettings
@@ -492,13 +492,7 @@ class WalkingController:
     def _shift_reference(self, t, kin):
         """CoM (position, velocity) of the sway at time ``t`` (world)."""
         t_begin, y0, y1, v1, R, p_left = self._shift
-        T = max(self.settings.start_shift_s, 1e-6)
-        s = min(max((t - self.t_start - t_begin) / T, 0.0), 1.0)
-        # cubic Hermite: y(0) = y0, y'(0) = 0, y(1) = y1, y'(1) = v1 T
-        h00, h01, h11 = 2 * s**3 - 3 * s**2 + 1, -2 * s**3 + 3 * s**2, s**3 - s**2
-        d00, d01, d11 = 6 * s**2 - 6 * s, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
-        y = h00 * y0 + h01 * y1 + h11 * v1 * T
-        vy = (d00 * y0 + d01 * y1 + d11 * v1 * T) / T
+        y, vy = sway(t - self.t_start - t_begin, self.settings.start_shift_s, y0, y1, v1)
         mid = 0.5 * (kin.foot_center(0) + kin.foot_center(1))
         p = p_left + R @ np.array([(R.T @ (mid - p_left))[0], y, 0.0])
         p[2] = mid[2] + self.mpfc_settings.height

@@ -189,3 +189,13 @@ def orbit_start(model: AlipModel, t_ss: float, t_ds: float, step_width: float,
                            nominal_step((0, 0), t_s2s, step_width, Stance.RIGHT))
     x0 = model.Ad(-t_ss) @ x_end
     return float(x0[1]), float(-x0[2] / (model.mass * model.height))
+
+
+def sway(t: float, duration: float, y0: float, y1: float, v1: float) -> tuple[float, float]:
+    """(offset, velocity) at time ``t`` of a gait initiation sway from rest at ``y0`` onto
+    ``(y1, v1)`` (`orbit_start`) in ``duration``: a cubic Hermite, held at its end."""
+    T = max(duration, 1e-6)
+    s = min(max(t / T, 0.0), 1.0)
+    y = (2 * s**3 - 3 * s**2 + 1) * y0 + (-2 * s**3 + 3 * s**2) * y1 + (s**3 - s**2) * v1 * T
+    vy = ((6 * s**2 - 6 * s) * y0 + (-6 * s**2 + 6 * s) * y1 + (3 * s**2 - 2 * s) * v1 * T) / T
+    return y, vy

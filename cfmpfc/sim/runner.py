@@ -243,14 +243,14 @@ class ClosedLoop:
         otherwise neutral, every disturbance shifts it for good)."""
         s = self.settings
         command = s.commands(t)
+        if s.heading_gain <= 0 and s.lateral_gain <= 0:
+            return command
+        w, x, y, z = self.sim.data.qpos[3:7]
+        yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
         if s.heading_gain > 0:
-            w, x, y, z = self.sim.data.qpos[3:7]
-            yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
             error = math.remainder(s.heading - yaw, 2 * math.pi)
             command = WalkCommand(command.v_des, command.yaw_rate + s.heading_gain * error)
         if s.lateral_gain > 0:           # world y error, into the pelvis-yaw frame
-            w, x, y, z = self.sim.data.qpos[3:7]
-            yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
             dv = s.lateral_gain * (s.path_y - float(self.sim.data.qpos[1]))
             vx, vy = command.v_des
             command = WalkCommand((vx + math.sin(yaw) * dv, vy + math.cos(yaw) * dv),

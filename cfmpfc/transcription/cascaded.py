@@ -60,8 +60,9 @@ from cfmpfc.transcription.whole_body_layout import (KIN_CON, CostWeights, RowBlo
 INF = np.inf
 # Stance width l: table D.1 prints 0.2 m; 0.15 m is the thesis's simulation value for ALIP
 # MPFC (table B.4). With 0.2 the 23 cm beam (17 cm of footholds) pins one foot at an
-# edge every step and the gait tilts off it (closed loop in MuJoCo: 0 of 3 starts; with
-# 0.15 it crosses, see the README); the nominal pose, path and steps all follow l.
+# edge every step and the gait tilts off it (closed loop in MuJoCo, with the walker's
+# start sway and lateral hold: tilted after 5.4 m; with 0.15: 3 of 3 starts cross, see
+# the README); the nominal pose, path and steps all follow l.
 STANCE_WIDTH = 0.15
 
 

@@ -5,7 +5,7 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from cfmpfc.models.alip import (AlipModel, ResetDiscretisation, Stance, VelocitySubspace,
-                                gait_reference, nominal_step, orbit_start)
+                                gait_reference, nominal_step, orbit_start, sway)
 
 MODEL = AlipModel(mass=32.0, height=0.85)
 
@@ -124,6 +124,17 @@ def test_orbit_start_is_the_mirror_symmetric_stepping_in_place_state(width):
     x1 = _integrate_double_stance(ss, np.zeros(3), right, 0.1, lambda t: 1.0)
     x1[:2] -= right[:2]
     np.testing.assert_allclose([x1[1], -x1[2] / (m * H)], [-y, -vy], atol=1e-9)
+
+
+def test_sway_meets_its_ends_and_its_velocity_is_the_derivative():
+    y0, y1, v1, T = -0.1, -0.064, 0.073, 0.4
+    assert sway(0.0, T, y0, y1, v1) == pytest.approx((y0, 0.0), abs=1e-15)
+    assert sway(T, T, y0, y1, v1) == pytest.approx((y1, v1), abs=1e-12)
+    assert sway(T + 1.0, T, y0, y1, v1) == pytest.approx((y1, v1), abs=1e-12)   # held
+    h = 1e-6
+    for t in (0.05, 0.2, 0.37):
+        fd = (sway(t + h, T, y0, y1, v1)[0] - sway(t - h, T, y0, y1, v1)[0]) / (2 * h)
+        assert sway(t, T, y0, y1, v1)[1] == pytest.approx(fd, abs=1e-8)
 
 
 def test_nominal_step_keeps_lateral_velocity_term():
