@@ -132,11 +132,17 @@ def run_trial(spec: dict) -> dict:
 
 
 def specs_for(trials: int, seed: int, seconds: float | None, controller: str,
-              timing: str, starts: int = 1, start_step: float = 0.001) -> list[dict]:
-    """Every scene, then ``trials`` stone fields; each from ``starts`` start poses, shifted
-    by 0, ``start_step``, 2 ``start_step``, ... in x (a walk is a chaotic system: one start
-    is one sample of its outcome)."""
-    scenes = CFMPFC_SCENES if controller == "cfmpfc" else FIXED_SCENES
+              timing: str, starts: int = 1, start_step: float = 0.001,
+              scenes=None) -> list[dict]:
+    """Every scene (or those of ``scenes``), then ``trials`` stone fields; each from
+    ``starts`` start poses, shifted by 0, ``start_step``, 2 ``start_step``, ... in x (a walk
+    is a chaotic system: one start is one sample of its outcome)."""
+    own = CFMPFC_SCENES if controller == "cfmpfc" else FIXED_SCENES
+    if scenes is None:
+        scenes = own
+    elif any(name not in own for name in scenes):
+        raise ValueError(f"--scenes: expected some of {', '.join(own)} for {controller}, got "
+                         f"{', '.join(scenes)}")
     runs = [(name, None) for name in scenes] + [("stones", seed + k) for k in range(trials)]
     return [trial_spec(name, sd, seconds, controller, timing, k * start_step)
             for k in range(starts) for name, sd in runs]
@@ -166,6 +172,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="x shift between start poses (0.001 m)")
     p.add_argument("--controller", default="mpfc", choices=CONTROLLERS,
                    help="mpfc (ALIP MPFC + OSC, default), standing, or cfmpfc (CF-MPFC + PD)")
+    p.add_argument("--scenes", nargs="*", default=None, metavar="SCENE",
+                   help="the scenes to walk besides the stone fields (default: all of the "
+                        "controller's; none with an empty list)")
     add_sweep_arguments(p, "out/sweeps/walking.jsonl")
     p.add_argument("--json", default=None, metavar="PATH", help="write the runs as JSON")
     g = p.add_argument_group("--sweep stones (success rates; --trials fields per combination)")
@@ -197,8 +206,15 @@ def main(args: argparse.Namespace) -> int:
         print("cfmpfc bench walking: --starts must be >= 1 and --start-step > 0 with "
               f"(starts - 1) * start-step <= {MAX_START_OFFSET} m")
         return 2
-    specs = specs_for(args.trials, args.seed, args.seconds, args.controller, args.timing,
-                      args.starts, args.start_step)
+    try:
+        specs = specs_for(args.trials, args.seed, args.seconds, args.controller, args.timing,
+                          args.starts, args.start_step, args.scenes)
+    except ValueError as exc:
+        print(f"cfmpfc bench walking: {exc}")
+        return 2
+    if not specs:
+        print("cfmpfc bench walking: nothing to walk (no scenes and --trials 0)")
+        return 2
     records = run_sweep(run_trial, specs, args.results, options_from(args, "walks"))
     runs = []
     print(f"{'terrain':>10} {'seed':>5} {'start':>6} {'result':>8} {'reason':>20} "

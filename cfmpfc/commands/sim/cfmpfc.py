@@ -22,7 +22,8 @@ JSON (--json PATH): the fields of `sim mpfc` ({"terrain", "seed", "success", "re
 "sim_s", "distance_m", "mean_speed", "command", "footsteps", "footsteps_on_footholds",
 "real_time_factor", "osc_us", "mpfc_ms"}; here "osc_us" is the PD + feedforward cycle and
 "mpfc_ms" the CF-MPFC tick) plus "timing", "solve_ms": {"mean", "p99", "max"},
-"planner_hz", "touchdown_error_m": {"mean", "max"}, "min_clearance_m", "max_step_m".
+"planner_hz", "touchdown_error_m": {"mean", "max"}, "min_clearance_m", "max_step_m",
+"iterations" (SQP iterations per tick).
 """
 from __future__ import annotations
 
@@ -52,11 +53,13 @@ FLAT_SECONDS = 12.0
 # --- building and running -------------------------------------------------------------
 
 def make_walker(terrain, plant, timing: str = "ideal", planner_hz: float | None = 20.0,
-                iterations: int = 1, cascaded=None, planner_settings=None, walker=None,
+                iterations: int | None = None, cascaded=None, planner_settings=None, walker=None,
                 backend: str = PLANNER_BACKEND):
     """A :class:`~cfmpfc.control.cfmpfc_walker.CfmpfcWalker` for ``terrain`` (the
     planner's problem is built for it; footholds and the clearance query still come from
-    the measurement) tracking on ``plant`` (the simulated robot's model)."""
+    the measurement) tracking on ``plant`` (the simulated robot's model); ``timing`` and
+    ``planner_hz`` replace the ``walker`` settings' own, and so does ``iterations`` unless
+    it is None."""
     import dataclasses
 
     from cfmpfc.control.cfmpfc import CfMpfc
@@ -68,7 +71,8 @@ def make_walker(terrain, plant, timing: str = "ideal", planner_hz: float | None 
     nlp = CascadedNlp(model, terrain, cascaded)
     planner_settings = planner_settings or CfmpfcSettings(backend=backend)
     s = walker or CfmpfcWalkerSettings()
-    s = dataclasses.replace(s, timing=timing, planner_hz=planner_hz, iterations=iterations)
+    s = dataclasses.replace(s, timing=timing, planner_hz=planner_hz,
+                            iterations=s.iterations if iterations is None else iterations)
     return CfmpfcWalker(CfMpfc(nlp, planner_settings), plant, s)
 
 
@@ -251,6 +255,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="simulated time at most (default: enough to reach the goal)")
     p.add_argument("--v-des", type=float, nargs=2, default=None, metavar=("VX", "VY"),
                    help="commanded velocity (default 0.5 0; flat: a changing schedule)")
+    p.add_argument("--iterations", type=int, default=1, metavar="N",
+                   help="real-time SQP iterations per planner tick (1; at most 20)")
     p.add_argument("--springs", action="store_true", help="simulate the leaf springs")
     p.add_argument("--lateral-gain", type=float, default=None, metavar="G",
                    help=f"the operator's lateral velocity per metre off the course's line "
@@ -291,13 +297,17 @@ def main(args: argparse.Namespace) -> int:
             if not (np.isfinite(args.lateral_gain) and args.lateral_gain >= 0):
                 raise ValueError(f"--lateral-gain: expected a gain >= 0, got {args.lateral_gain}")
             scene = dataclasses.replace(scene, lateral_gain=args.lateral_gain)
+        if not 1 <= args.iterations <= 20:
+            raise ValueError(f"--iterations: expected 1 to 20, got {args.iterations}")
     except ValueError as exc:
         print(f"cfmpfc sim cfmpfc: {exc}")
         return 2
     seed = f" (seed {scene.seed})" if scene.seed is not None else ""
     rate = f"{hz:g} Hz" if hz else "as fast as it solves"
     print(f"scene {scene.name}{seed}: {len(scene.terrain.footholds)} footholds, "
-          f"{scene.duration:.1f} s at most; CF-MPFC ({args.backend}) at {rate}, timing {args.timing}, "
+          f"{scene.duration:.1f} s at most; CF-MPFC ({args.backend}) at {rate}, "
+          f"{args.iterations} SQP iteration{'s' if args.iterations > 1 else ''} per tick, "
+          f"timing {args.timing}, "
           f"{'spring' if args.springs else 'fixed-spring'} plant; operator lateral hold "
           f"{scene.lateral_gain:g} 1/s")
     source = None
@@ -312,10 +322,13 @@ def main(args: argparse.Namespace) -> int:
               f"{'estimated' if args.estimation else 'ground truth'}")
     progress, close_bar = sim_progress(scene.duration, args.no_progress)
 
+    from cfmpfc.control.cfmpfc_walker import CfmpfcWalkerSettings
     record, loop, _ = run_cfmpfc(scene, args.timing, hz, args.springs, progress,
+                                 walker_settings=CfmpfcWalkerSettings(iterations=args.iterations),
                                  backend=args.backend, source=source)
     close_bar()
     out = result_json(scene, record, loop, args.timing)
+    out["iterations"] = args.iterations
     detail = record.meta.get("detail")
     print(f"result: {'SUCCESS' if out['success'] else 'FAILED'} ({out['reason']}"
           f"{': ' + detail if detail else ''})")

@@ -15,7 +15,7 @@ from cfmpfc.sim.runner import FALL_REASONS, Faults, Push
 SIM_KEYS = {"terrain", "seed", "success", "reason", "sim_s", "distance_m", "mean_speed",
             "command", "footsteps", "footsteps_on_footholds", "real_time_factor", "osc_us",
             "mpfc_ms", "timing", "solve_ms", "planner_hz", "touchdown_error_m",
-            "min_clearance_m", "max_step_m"}
+            "min_clearance_m", "max_step_m", "iterations"}
 
 
 @pytest.mark.slow
@@ -25,9 +25,10 @@ def test_sim_cfmpfc_json_files_and_replay(tmp_path):
     seconds = sway + 1.0
     out = tmp_path / "run.json"
     code = main(["sim", "cfmpfc", "--terrain", "flat", "--seconds", f"{seconds:g}", "--timing",
-                 "ideal", "--out", str(tmp_path), "--json", str(out), "--no-progress"])
+                 "ideal", "--iterations", "2", "--out", str(tmp_path), "--json", str(out),
+                 "--no-progress"])
     data = json.loads(out.read_text())
-    assert set(data) == SIM_KEYS
+    assert set(data) == SIM_KEYS and data["iterations"] == 2
     assert data["timing"] == "ideal" and data["terrain"] == "flat"
     assert code == 0 and data["success"] and data["reason"] == "duration"
     assert data["sim_s"] == pytest.approx(seconds) and data["footsteps"] >= 2
@@ -70,6 +71,8 @@ def test_sim_cfmpfc_bad_arguments(tmp_path, capsys):
     assert main(["bench", "heights", "--controllers", "osc", "--no-progress"]) == 2
     assert main(["sim", "cfmpfc", "--estimation", "--no-progress"]) == 2
     assert "--springs" in capsys.readouterr().out
+    assert main(["sim", "cfmpfc", "--iterations", "0", "--no-progress"]) == 2
+    assert "--iterations" in capsys.readouterr().out
 
 
 @pytest.mark.slow
@@ -99,11 +102,11 @@ def _walked(record, loop):
     assert min_clearance(record, loop) > -0.01         # never more than 1 cm into the terrain
 
 
-# The targets of issue 11 (item 6), not met yet (fixed-spring plant, HPIPM planner at 20 Hz,
-# at bf83f5c: start sway, lateral hold, stance width 0.15): the blocks course falls (pelvis
-# low at 12.2 s on the 30 cm step up; it reached its goal from e2bbaff until the sway, at 3
-# of 5 starts); stone seed 1 reaches its goal with every touchdown on its stone but one 6.4
-# cm from the plan. Strict expected failures: a fix turns them into XPASS, which fails the
+# The targets of issue 11 (item 6), not met yet (fixed-spring plant, HPIPM planner at 20 Hz):
+# the blocks course reaches its goal from some starts only (README, "CF-MPFC in closed
+# loop": with the growth before the 25 and 30 cm faces, `swing_margin_rise`); from this one
+# a foot lands on the 30 cm block's face at 11.4 s; stone seed 1 reaches its goal with every
+# touchdown on its stone but one 6.4 cm from the plan. Strict expected failures: a fix turns them into XPASS, which fails the
 # suite until the mark is removed (README, "CF-MPFC in closed loop").
 UNMET = pytest.mark.xfail(reason="issue 11 target not met yet (see comment)", strict=True)
 

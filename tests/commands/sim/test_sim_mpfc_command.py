@@ -97,6 +97,14 @@ def test_bench_walking_lists_issue_11s_scenes_for_cfmpfc():
     assert [s["terrain"] for s in specs] == [*CFMPFC_SCENES, "stones", "stones", "stones"]
     assert [s["seed"] for s in specs[-3:]] == [5, 6, 7]
     assert all(s["controller"] == "cfmpfc" for s in specs)
+    blocks = specs_for(0, 0, None, "cfmpfc", "ideal", starts=2, start_step=0.01,
+                       scenes=["blocks"])
+    assert [(s["terrain"], s.get("start_dx", 0.0)) for s in blocks] == \
+        [("blocks", 0.0), ("blocks", 0.01)]
+    with pytest.raises(ValueError, match="freeform"):
+        specs_for(0, 0, None, "cfmpfc", "ideal", scenes=["freeform"])
+    assert main(["bench", "walking", "--controller", "cfmpfc", "--scenes", "--trials", "0",
+                 "--no-progress"]) == 2
 
 
 @pytest.mark.slow
