@@ -80,7 +80,6 @@ class CfmpfcWalkerSettings:
     swing_margin: float = 0.03
     swing_margin_behind: float = 0.0        # growth past every far face in x [m]
     swing_margin_drop: float = 0.12         # ... and more past one with a drop >= 10 cm
-    swing_margin_rise: float = 0.08         # ... before the near face of a rise >= 22 cm
     start_sway_s: float = 0.4               # gait initiation sway before walking [s]
     max_expired_s: float = 0.2
     max_bad_s: float = 0.02
@@ -101,7 +100,7 @@ class CfmpfcWalkerSettings:
         for name in ("rate_hz", "far_rad", "deflection_hz", "max_expired_s", "max_bad_s",
                      "decay_s", "foot_margin_x", "foot_margin_open", "roomy_depth",
                      "roomy_back_per_rise",
-                     "swing_margin", "swing_margin_drop", "swing_margin_rise",
+                     "swing_margin", "swing_margin_drop",
                      "swing_margin_behind", "start_sway_s"):
             zero_ok = "margin" in name or name in ("roomy_back_per_rise", "start_sway_s")
             x, low = getattr(self, name), 0.0 if zero_ok else 1e-12
@@ -165,13 +164,10 @@ def foot_centre_footholds(footholds, riser: float, open_: float | None = None,
 
 
 def grown_clearance_query(terrain, margin: float, behind: float = 0.0,
-                          behind_drop: float = 0.0, drop: float = 0.1, ahead_rise: float = 0.0,
-                          rise: float = 0.22):
+                          behind_drop: float = 0.0, drop: float = 0.1):
     """A box terrain query whose boxes are ``margin`` wider on every side, ``behind`` more
-    on their far side in x, ``behind_drop`` more again where the surface beyond that
-    side is at least ``drop`` lower (a step down), and ``ahead_rise`` more on their near
-    side where the surface before it is at least ``rise`` lower (a tall step up); never
-    higher. The swing-clearance cost
+    on their far side in x, and ``behind_drop`` more again where the surface beyond that
+    side is at least ``drop`` lower (a step down); never higher. The swing-clearance cost
     (8.16) measures the toe and heel *points* only: their sole spheres reach ``margin``
     beyond them, and a foot stepping down past a box's far edge trails its tarsus behind
     and above it (the tarsus capsule reaches ~10 cm behind the heel point at that edge's
@@ -181,17 +177,12 @@ def grown_clearance_query(terrain, margin: float, behind: float = 0.0,
     a drop fell on field 1 and stubbed the toe on the 30 cm block, where the defaults
     cross field 1 and climb that block. Over a surface nothing changes. Queries without
     box arrays pass through unchanged. (Inflating the distance everywhere instead, corners
-    rounded, was tried: the trailing foot then catches the 20 cm block's edge.) The cost
-    sees the knots only, 50 ms apart: a foot rising onto a 30 cm block can be below its top
-    and 6 cm before its face at one knot and over it at the next, and the chord between
-    them, which the tracker follows, runs through the face. ``ahead_rise`` keeps such knots
-    back from the face (the walker's 8 cm, only before the 25 and 30 cm blocks: over the
-    20 cm block it caught the trailing foot)."""
+    rounded, was tried: the trailing foot then catches the 20 cm block's edge.)"""
     import copy
     if hasattr(terrain, "grown"):     # a query that grows itself (the elevation-map SDF)
-        return terrain.grown(margin, behind, behind_drop, drop, ahead_rise, rise)
+        return terrain.grown(margin, behind, behind_drop, drop)
     half = getattr(terrain, "half", None)
-    if half is None or (margin <= 0 and behind <= 0 and behind_drop <= 0 and ahead_rise <= 0):
+    if half is None or (margin <= 0 and behind <= 0 and behind_drop <= 0):
         return terrain
     out = copy.copy(terrain)
     out.half = np.array(half, float)
@@ -204,17 +195,10 @@ def grown_clearance_query(terrain, margin: float, behind: float = 0.0,
         beyond = np.column_stack([terrain.center[:, 0] + c * reach,       # the strip's middle
                                   terrain.center[:, 1] + sn * reach, terrain.top])
         grow += np.where(terrain.height_under(beyond) <= terrain.top - drop, behind_drop, 0.0)
-    ahead = np.zeros(len(out.half))
-    if ahead_rise > 0:
-        reach = np.asarray(half, float)[:, 0] + margin + ahead_rise / 2
-        before = np.column_stack([terrain.center[:, 0] - c * reach,       # the strip's middle
-                                  terrain.center[:, 1] - sn * reach, terrain.top])
-        ahead = np.where(terrain.height_under(before) <= terrain.top - rise, ahead_rise, 0.0)
-    if grow.any() or ahead.any():
-        out.half[:, 0] += (grow + ahead) / 2    # the far face moves out by ``grow``, the
-        shift = (grow - ahead) / 2              # near one by ``ahead``, along each box's x
-        out.center[:, 0] += c * shift
-        out.center[:, 1] += sn * shift
+    if grow.any():
+        out.half[:, 0] += grow / 2              # the far face moves out by ``grow``,
+        out.center[:, 0] += c * grow / 2        # along each box's own x axis
+        out.center[:, 1] += sn * grow / 2
     return out
 
 
@@ -365,8 +349,7 @@ class CfmpfcWalker:
             self._terrain_in = meas.terrain
             s = self.settings
             self._terrain = grown_clearance_query(meas.terrain, s.swing_margin,
-                                                  s.swing_margin_behind, s.swing_margin_drop,
-                                                  ahead_rise=s.swing_margin_rise)
+                                                  s.swing_margin_behind, s.swing_margin_drop)
         if self._terrain is not None:
             nlp.wb.terrain = self._terrain
         set_walking_velocity(nlp, meas.command.v_des)

@@ -122,29 +122,24 @@ class ElevationMapDistance:
         return float(grid.bilinear(self.smoothed, self.origin, self.resolution, p))
 
     def grown(self, margin: float, behind: float = 0.0, behind_drop: float = 0.0,
-              drop: float = 0.1, ahead_rise: float = 0.0,
-              rise: float = 0.22) -> "ElevationMapDistance":
+              drop: float = 0.1) -> "ElevationMapDistance":
         """The map with every column widened by ``margin``, by ``behind`` more past its
-        far side along +x, by ``behind_drop`` more again over cells at least ``drop``
-        lower than it, and by ``ahead_rise`` more before its near side over cells at least
-        ``rise`` lower (max filters; the rule the CF-MPFC walker asks of a box terrain for
+        far side along +x, and by ``behind_drop`` more again over cells at least ``drop``
+        lower than it (max filters; the rule the CF-MPFC walker asks of a box terrain for
         its swing clearance, :func:`cfmpfc.control.cfmpfc_walker.grown_clearance_query`)."""
-        if margin <= 0 and behind <= 0 and behind_drop <= 0 and ahead_rise <= 0:
+        if margin <= 0 and behind <= 0 and behind_drop <= 0:
             return self
         h = self._dilated(margin, behind)
         if behind_drop > 0:
             far = self._dilated(margin, behind + behind_drop)
             h = np.where(far - self.height >= drop, far, h)
-        if ahead_rise > 0:
-            near = self._dilated(margin, 0.0, ahead_rise)
-            h = np.where(near - self.height >= rise, np.maximum(h, near), h)
         return ElevationMapDistance(h, self.origin, self.resolution, self.smoothed,
                                     self.level_step)
 
-    def _dilated(self, margin: float, behind: float, ahead: float = 0.0) -> np.ndarray:
+    def _dilated(self, margin: float, behind: float) -> np.ndarray:
         r = self.resolution
-        front = int(np.ceil((max(margin, 0.0) + max(ahead, 0.0)) / r - 1e-9))
-        back = int(np.ceil((max(margin, 0.0) + max(behind, 0.0)) / r - 1e-9))
+        front, back = int(np.ceil(max(margin, 0.0) / r - 1e-9)), \
+            int(np.ceil((max(margin, 0.0) + max(behind, 0.0)) / r - 1e-9))
         side = int(np.ceil(max(margin, 0.0) / r - 1e-9))
         kernel = np.ones((back + front + 1, 2 * side + 1), np.uint8)
         return cv2.dilate(self.height, kernel, anchor=(side, back),

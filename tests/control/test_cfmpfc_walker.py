@@ -227,15 +227,6 @@ def test_footholds_eroded_for_the_foot_and_clearance_grown():
     assert drop.half[0, 0] == pytest.approx(td.half[0, 0] + 0.03 + 0.035)
     stones = grown_clearance_query(TerrainDistance(stone), 0.03, 0.07, 0.05)
     assert stones.half[:, 0] == pytest.approx(0.265 + 0.03 + 0.035)
-    # ahead_rise only before the near face of a rise of at least ``rise``: the 30 cm
-    # block's, not the 20 cm one's nor the ground's (nothing lower before them)
-    tall = TerrainDistance(T.blocks(0.3))
-    for t, moved in ((tall, True), (td, False)):
-        g = grown_clearance_query(t, 0.03, 0.0, 0.12, ahead_rise=0.08)
-        near = g.center[1, 0] - g.half[1, 0]
-        assert near == pytest.approx(0.5 - 0.03 - (0.08 if moved else 0.0))
-        assert g.center[1, 0] + g.half[1, 0] == pytest.approx(1.7 + 0.03 + 0.12)
-        assert g.half[0] == pytest.approx(grown_clearance_query(t, 0.03, 0.0, 0.12).half[0])
 
 
 def test_roomy_erosion_behind_grows_with_the_riser():

@@ -77,18 +77,6 @@ def test_grown_map_matches_the_grown_boxes():
     # the margin: the first ground's far face abuts the (higher) block
     past = np.array([[1.7 + 0.03 + 0.10, 0.0, 0.1]])           # 10 cm past the grown margin
     assert boxes.distance(past)[0][0] < 0 and grown.distance(past)[0][0] < 0
-    # growth before the near face of a tall rise (30 cm; not the 20 cm block above)
-    assert md.grown(0.03, 0.0, 0.12, ahead_rise=0.08) is not md
-    assert np.array_equal(md.grown(0.03, 0.0, 0.12, ahead_rise=0.08).height, grown.height)
-    td, md = rasterised(blocks(0.3))
-    p = samples(td, seed=4)
-    boxes = grown_clearance_query(td, 0.03, 0.0, 0.12, ahead_rise=0.08)
-    grown = md.grown(0.03, 0.0, 0.12, ahead_rise=0.08)
-    phi_b, phi_m = boxes.distance(p)[0], grown.distance(p)[0]
-    free = phi_b >= 0
-    assert np.max(np.abs(phi_m - phi_b)[free]) <= 1.5 * RES + 1e-6
-    before = np.array([[0.5 - 0.03 - 0.06, 0.0, 0.2]])          # 9 cm before the face
-    assert boxes.distance(before)[0][0] < 0 and grown.distance(before)[0][0] < 0
 
 
 def test_heights_and_footstep_lookup():
