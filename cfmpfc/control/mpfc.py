@@ -153,7 +153,8 @@ class MpfcController:
         hi = max(s.t_ss_max + s.t_ds - t, lo)
         t_nominal = float(np.clip(t_nominal, lo, hi))
         trust_center, radius = None, np.inf
-        if self._last is not None and not self._last.fallback:
+        late = s.trust_region == "stance" or s.t_s2s - t <= s.t_ss_min
+        if self._last is not None and not self._last.fallback and late:
             trust_center = self._last.next_footstep
             radius = max(t_nominal, s.trust_region_min)
         tick = MpfcTick(x_c, self.p_stance, self.stance, t_nominal, (lo, hi), v_des[:2],

@@ -36,6 +36,13 @@ from cfmpfc.sqp.miqp import Group, MiqpProblem, Region
 from cfmpfc.terrain import FootholdSet
 
 COSTS = ("subspace", "gait")
+# When the trust region on p_1 (a box about the previous solve's p_1, radius the nominal
+# time left in metres, sec. 5.1.4) applies: "thesis", once t_ss_min or less of the nominal
+# single stance is left, as the thesis words it, so the first ticks of a stance choose p_1
+# freely; "stance", from the second solve of a stance on, also in double stance (before
+# 2026-12-24: there the touchdown tick's plan can pin p_1 to the stone it stands on, and
+# the exact MIQP crossed 3 of 20 fields at d_min 35 cm against 19 of 20, README).
+TRUST_REGIONS = ("thesis", "stance")
 
 
 def _diag(name, values, n):
@@ -70,6 +77,7 @@ class MpfcSettings:
     crossover_margin: float = 0.04
     crossover_min: float = 0.04         # the margin a solve infeasible with the one above retries
     trust_region_min: float = 0.04
+    trust_region: str = "thesis"        # when the box on p_1 applies: TRUST_REGIONS
     reset: str = "split"
     cost: str = "subspace"
     optimise_timing: bool = True
@@ -102,6 +110,9 @@ class MpfcSettings:
         ResetDiscretisation(self.reset)  # raises ValueError on a bad name
         if self.cost not in COSTS:
             raise ValueError(f"cost: expected one of {COSTS}, got {self.cost!r}")
+        if self.trust_region not in TRUST_REGIONS:
+            raise ValueError(f"trust_region: expected one of {TRUST_REGIONS}, got "
+                             f"{self.trust_region!r}")
         if not (isinstance(self.max_footholds, int) and self.max_footholds >= 1):
             raise ValueError(f"max_footholds: expected a positive integer, got {self.max_footholds!r}")
 

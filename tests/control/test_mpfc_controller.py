@@ -82,3 +82,27 @@ def test_bad_settings():
         ControllerSettings(admm_weight=(1, 0, 1))
     with pytest.raises(ValueError, match="crossover_min"):
         MpfcSettings(crossover_min=-0.01)
+
+
+@pytest.mark.parametrize("rule, boxed", [("stance", (False, True, True)),
+                                         ("thesis", (False, False, True))])
+def test_trust_region_rule(rule, boxed):
+    """Sec. 5.1.4: the box on p_1 about the previous solve's p_1, radius the nominal time
+    left in metres. "stance": from a stance's second solve on; "thesis": only once t_ss_min
+    (0.27 s) or less of the nominal single stance (0.3 s after 0.1 s of double stance) is
+    left."""
+    c = MpfcController(flat().footholds, ControllerSettings(mpfc=MpfcSettings(trust_region=rule)))
+    c.reset(Stance.LEFT, [0.0, 0.075, 0.0])
+    c.record_problems = True
+    previous = None
+    for t, box in zip((0.05, 0.12, 0.14), boxed):   # 0.35, 0.28 and 0.26 s left
+        out = c.step(t, X, [0.4, 0.0])
+        assert out.status is MpfcStatus.SOLVED
+        tick = c.recorded[-1][1]
+        assert (tick.trust_center is not None) == box, t
+        if box:
+            np.testing.assert_array_equal(tick.trust_center, previous)
+            assert tick.trust_radius == pytest.approx(max(0.4 - t, 0.04))
+        previous = out.next_footstep.copy()
+    with pytest.raises(ValueError, match="trust_region"):
+        MpfcSettings(trust_region="always")

@@ -27,7 +27,8 @@ step timing optimised, fixed: not), --solver (miqp, admm: m = 0, rho = 0.1 as ch
 8.2.2), --horizon and, for MIQP, --miqp-max-nodes (a node budget, whose incumbent MPFC
 takes when spent; 'none': exact) walks --trials seeded fields (seeds --seed, --seed + 1, ..., the
 same for every combination, so the comparisons are paired); the walking controller's
-MPFC settings are table B.1's with only those fields replaced. Prints a table with
+MPFC settings are table B.1's with only those fields replaced; --trust-region thesis
+stance also compares when the trust region on p_1 applies (MpfcSettings.trust_region). Prints a table with
 Wilson 95 % intervals, writes --json PATH and a --png plot against d_min (or, with one
 d_min, against the horizon). Trials are submitted seed by seed, so a sweep stopped early
 has about as many trials in every combination; --summarise makes the table and plot
@@ -52,6 +53,7 @@ from cfmpfc.commands.bench.stones import BUDGET, json_row, node_budget
 from cfmpfc.commands.bench.sweep import (add_sweep_arguments, format_rate, group_rates,
                                          options_from, run_sweep)
 from cfmpfc.sim.run_settings import MAX_START_OFFSET
+from cfmpfc.transcription.alip_mpfc import TRUST_REGIONS
 
 FIXED_SCENES = ("flat", "beam", "stairs", "blocks", "freeform")
 CFMPFC_SCENES = ("flat", "beam", "stairs", "blocks")      # CF-MPFC plans no yaw: no freeform
@@ -61,7 +63,9 @@ SWEEPS = ("stones",)
 MPFC_TIMINGS = ("opt", "fixed")
 SOLVERS = ("miqp", "admm")
 STONE_FIELDS = ("d_min", "mpfc_timing", "solver", "horizon")
-TABLE_FIELDS = STONE_FIELDS + (BUDGET,)        # what the table groups by (BUDGET: MIQP's node budget)
+TRUST = "trust_region"    # MpfcSettings.trust_region; absent from a spec: "stance" (the rule
+#                          the results committed before 2026-12-24 ran with, keys kept)
+TABLE_FIELDS = STONE_FIELDS + (BUDGET, TRUST)  # what the table groups by (BUDGET: MIQP's node budget)
 D_MINS = tuple(round(0.35 + 0.05 * k, 4) for k in range(8))     # 35..70 cm (fig. 5.11)
 
 
@@ -79,12 +83,14 @@ def trial_spec(terrain: str, seed: int | None = None, seconds: float | None = No
 
 def stones_spec(d_min: float, seed: int, mpfc_timing: str = "opt", solver: str = "miqp",
                 horizon: int = 2, seconds: float | None = None, timing: str = "ideal",
-                miqp_max_nodes: int | None = None) -> dict:
+                miqp_max_nodes: int | None = None, trust_region: str = "thesis") -> dict:
     """A stepping-stone walk of the sweep: a :func:`trial_spec` plus the stones' ``d_min``
     and the MPFC fields it replaces in table B.1 (checked here, before any walk).
     ``miqp_max_nodes`` (solver miqp): the branch and bound's node budget, whose incumbent
     MPFC takes when spent; in the spec only when set, so an exact walk keeps the spec and
-    results-file key it had before budgets existed."""
+    results-file key it had before budgets existed. ``trust_region``
+    (`MpfcSettings.trust_region`) likewise only when it is not "stance", the rule of the
+    results committed before it existed."""
     if not (isinstance(d_min, (int, float)) and math.isfinite(d_min) and d_min > 0):
         raise ValueError(f"d_min: expected a positive size in metres, got {d_min!r}")
     if mpfc_timing not in MPFC_TIMINGS:
@@ -95,6 +101,8 @@ def stones_spec(d_min: float, seed: int, mpfc_timing: str = "opt", solver: str =
             "mpfc_timing": mpfc_timing, "solver": solver, "horizon": horizon}
     if miqp_max_nodes is not None:
         spec[BUDGET] = miqp_max_nodes
+    if trust_region != "stance":
+        spec[TRUST] = trust_region
     from cfmpfc.control.mpfc import ControllerSettings
     mpfc_settings(spec, ControllerSettings())           # horizon etc.: the settings' own checks
     return spec
@@ -105,7 +113,8 @@ def mpfc_settings(spec: dict, base):
     (and node budget, if the spec has one)."""
     budget = {BUDGET: spec[BUDGET]} if BUDGET in spec else {}
     return replace(base, solver=spec["solver"], **budget, mpfc=replace(
-        base.mpfc, horizon=spec["horizon"], optimise_timing=spec["mpfc_timing"] == "opt"))
+        base.mpfc, horizon=spec["horizon"], optimise_timing=spec["mpfc_timing"] == "opt",
+        trust_region=spec.get(TRUST, "stance")))
 
 
 def run_trial(spec: dict) -> dict:
@@ -150,14 +159,15 @@ def specs_for(trials: int, seed: int, seconds: float | None, controller: str,
 
 def stones_specs(d_mins, mpfc_timings, solvers, horizons, trials: int, seed: int,
                  seconds: float | None = None, timing: str = "ideal",
-                 budgets=(None,)) -> list[dict]:
+                 budgets=(None,), trust_regions=("thesis",)) -> list[dict]:
     """Every combination, ``trials`` seeds each; seed by seed, so that a sweep stopped
     early has about as many walks in every combination. MIQP combinations run once per
     node budget in ``budgets`` (None: exact); ADMM has none."""
-    cfgs = list(dict.fromkeys((d, t, s, n, b if s == "miqp" else None) for d, t, s, n, b
-                              in product(d_mins, mpfc_timings, solvers, horizons, budgets)))
-    return [stones_spec(d, seed + k, t, s, n, seconds, timing, b)
-            for k in range(trials) for d, t, s, n, b in cfgs]
+    cfgs = list(dict.fromkeys((d, t, s, n, b if s == "miqp" else None, r)
+                              for d, t, s, n, b, r in product(d_mins, mpfc_timings, solvers,
+                                                              horizons, budgets, trust_regions)))
+    return [stones_spec(d, seed + k, t, s, n, seconds, timing, b, r)
+            for k in range(trials) for d, t, s, n, b, r in cfgs]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -192,6 +202,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    dest="budgets", metavar="NODES|none",
                    help="MIQP's node budget, its incumbent taken when spent (several: each MIQP "
                         "combination per budget; 'none': exact, the default)")
+    g.add_argument("--trust-region", nargs="+", choices=TRUST_REGIONS, default=["thesis"],
+                   help="when MPFC's trust region on p_1 applies (MpfcSettings.trust_region): "
+                        "thesis (once t_ss_min of the nominal single stance is left, sec. "
+                        "5.1.4; the default) or stance (from a stance's second solve on)")
     g.add_argument("--png", default="out/bench_walking_stones.png", help="plot path ('' for none)")
 
 
@@ -277,7 +291,8 @@ def stones_main(args: argparse.Namespace) -> int:
     d_mins = list(dict.fromkeys(args.d_min or D_MINS))
     try:
         specs = stones_specs(d_mins, args.mpfc_timing, args.solver, args.horizon, args.trials,
-                             args.seed, args.seconds, args.timing, list(dict.fromkeys(args.budgets)))
+                             args.seed, args.seconds, args.timing, list(dict.fromkeys(args.budgets)),
+                             list(dict.fromkeys(args.trust_region)))
     except ValueError as exc:
         print(f"cfmpfc bench walking: {exc}")
         return 2
@@ -288,8 +303,8 @@ def stones_main(args: argparse.Namespace) -> int:
     rows = stones_rates(records)
     print(f"stepping stones (table 5.1), {len(records)} of {len(specs)} walks finished "
           f"(results in {args.results}); success rate [Wilson 95 %]")
-    print(f"{'d_min [m]':>9} {'timing':>6} {'solver':>6} {'budget':>6} {'N':>2} {'success':>22} "
-          f"{'walks':>5} {'wall s':>6} {'MPFC ms med':>11} {'p99':>6} {'max':>7}  outcomes")
+    print(f"{'d_min [m]':>9} {'timing':>6} {'solver':>6} {'budget':>6} {'N':>2} {'trust':>6} "
+          f"{'success':>22} {'walks':>5} {'wall s':>6} {'MPFC ms med':>11} {'p99':>6} {'max':>7}  outcomes")
     for r in rows:
         reasons = ", ".join(f"{k} {v}" for k, v in sorted(r["reasons"].items()))
         wall = r["walk_wall_s_median"]
@@ -297,7 +312,7 @@ def stones_main(args: argparse.Namespace) -> int:
               ((r["mpfc_ms_median"], 2), (r["mpfc_ms_p99_max"], 1), (r["mpfc_ms_max"], 0))]
         print(f"{r['d_min']:>9.2f} {r['mpfc_timing']:>6} {r['solver']:>6} "
               f"{'-' if r[BUDGET] is None else r[BUDGET]:>6} {r['horizon']:>2} "
-              f"{format_rate(r)} {r['trials']:>5} {'-' if wall is None else f'{wall:.0f}':>6} "
+              f"{r[TRUST]:>6} {format_rate(r)} {r['trials']:>5} {'-' if wall is None else f'{wall:.0f}':>6} "
               f"{ms[0]:>11} {ms[1]:>6} {ms[2]:>7}  {reasons}")
     print("(MPFC ms: median of the walks' median MPFC tick, the largest of their p99s, the largest tick)")
     errors = [r for r in records if r.get("error")]
@@ -306,7 +321,8 @@ def stones_main(args: argparse.Namespace) -> int:
     if args.png and rows:
         print(f"wrote {plot_stones(rows, args.png)}")
     write_json(args.json, {"sweep": "stones", "trials_requested": args.trials,
-                           "runs": [json_row(r) for r in rows],
+                           "runs": [{k: v for k, v in json_row(r).items()
+                                     if not (k == TRUST and v == "stance")} for r in rows],
                            "errors": [{"spec": e["spec"], "error": e["error"]} for e in errors]})
     return 0
 
@@ -316,7 +332,8 @@ def stones_rates(records: list[dict]) -> list[dict]:
     time of a walk, in the order of the combinations."""
     import numpy as np
 
-    records = [{**rec, "spec": {BUDGET: None, **rec["spec"]}} for rec in records]  # None: exact
+    records = [{**rec, "spec": {BUDGET: None, TRUST: "stance", **rec["spec"]}}  # the defaults
+               for rec in records]
     rows = group_rates(records, TABLE_FIELDS)
     for r in rows:
         mine = [rec for rec in records if all(rec["spec"][f] == r[f] for f in TABLE_FIELDS)]
@@ -348,8 +365,9 @@ def plot_stones(rows: list[dict], png: str):
     for cfg in dict.fromkeys(tuple(r.get(f) for f in others) for r in rows):
         mine = sorted((r for r in rows if tuple(r.get(f) for f in others) == cfg), key=lambda r: r[x])
         # a budgeted MIQP is its own curve, marked by its budget in the label
-        label = " ".join("" if f == BUDGET and v is None else
+        label = " ".join("" if (f, v) in ((BUDGET, None), (TRUST, "stance")) else
                          f"({v} nodes)" if f == BUDGET else
+                         f"(trust region: {v})" if f == TRUST else
                          names.get(v, f"{'N' if f == 'horizon' else f}={v}")
                          for f, v in zip(others, cfg)).strip()
         curves[label] = ([r[x] for r in mine], [r["rate"] for r in mine])

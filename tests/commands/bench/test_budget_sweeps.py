@@ -35,9 +35,12 @@ def test_exact_stones_specs_keep_the_keys_of_the_committed_results():
 
 
 def test_exact_walking_specs_keep_the_keys_of_the_committed_results():
+    """The committed full-robot rows ran with the "stance" trust region: its specs keep
+    their keys; the default (thesis) rule's are new trials."""
     done = committed_exact_keys("walking_horizon.jsonl", walking.BUDGET)
     specs = walking.stones_specs([0.35], ["opt"], ["miqp", "admm"], [2, 3, 4, 5, 6], 20, 0,
-                                 budgets=[None, 150])
+                                 budgets=[None, 150], trust_regions=["stance"])
+    assert all(walking.TRUST not in s for s in specs)
     assert done <= {trial_key(s) for s in specs}
 
 
@@ -119,3 +122,21 @@ def test_stones_table_keeps_budgeted_rows_apart(tmp_path, capsys):
     assert "MIQP (40 nodes)" in text and "15 (7.50 %)" in text
     assert (tmp_path / "p_horizon.png").stat().st_size > 1000
     assert len(path.read_text().splitlines()) == len(specs)          # nothing ran
+
+
+def test_trust_region_specs_are_paired_and_reach_the_settings():
+    """--trust-region stance thesis: each seed twice, "stance" without the field (the
+    committed results' keys), "thesis" with it, and only MpfcSettings.trust_region moves."""
+    from cfmpfc.control.mpfc import ControllerSettings
+    specs = walking.stones_specs([0.35], ["opt"], ["miqp"], [6], 2, 0,
+                                 trust_regions=["stance", "thesis"])
+    assert walking.stones_spec(0.35, 0)[walking.TRUST] == "thesis"      # the default
+    assert len(specs) == 4 and sum(walking.TRUST in s for s in specs) == 2
+    for s in specs:
+        if walking.TRUST in s:
+            assert {k: v for k, v in s.items() if k != walking.TRUST} in specs
+    base = ControllerSettings()
+    got = [walking.mpfc_settings(s, base).mpfc.trust_region for s in specs]
+    assert got == ["stance", "thesis", "stance", "thesis"]
+    with pytest.raises(ValueError, match="trust_region"):
+        walking.stones_spec(0.35, 0, trust_region="never")
