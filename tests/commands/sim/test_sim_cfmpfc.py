@@ -103,10 +103,10 @@ def _walked(record, loop):
 
 
 # The targets of issue 11 (item 6), not met yet (fixed-spring plant, HPIPM planner at 20 Hz):
-# the blocks course reaches its goal from some starts only (README, "CF-MPFC in closed
-# loop": with the growth before the 25 and 30 cm faces, `swing_margin_rise`); from this one
-# a foot lands on the 30 cm block's face at 11.4 s; stone seed 1 reaches its goal with every
-# touchdown on its stone but one 6.4 cm from the plan. Strict expected failures: a fix turns them into XPASS, which fails the
+# the blocks course reaches its goal from some starts only (3 of 12 starts 4 mm apart,
+# README, "CF-MPFC in closed loop"); from this one the pelvis sinks at 12.2 s on the 30 cm
+# step up; stone seed 1 reaches its goal with every touchdown on its stone but one 6.4 cm
+# from the plan. Strict expected failures: a fix turns them into XPASS, which fails the
 # suite until the mark is removed (README, "CF-MPFC in closed loop").
 UNMET = pytest.mark.xfail(reason="issue 11 target not met yet (see comment)", strict=True)
 
