@@ -365,7 +365,7 @@ def plot_stones(rows: list[dict], png: str):
     for cfg in dict.fromkeys(tuple(r.get(f) for f in others) for r in rows):
         mine = sorted((r for r in rows if tuple(r.get(f) for f in others) == cfg), key=lambda r: r[x])
         # a budgeted MIQP is its own curve, marked by its budget in the label
-        label = " ".join("" if (f, v) in ((BUDGET, None), (TRUST, "stance")) else
+        label = " ".join("" if (f, v) in ((BUDGET, None), (TRUST, "thesis")) else
                          f"({v} nodes)" if f == BUDGET else
                          f"(trust region: {v})" if f == TRUST else
                          names.get(v, f"{'N' if f == 'horizon' else f}={v}")
