@@ -63,8 +63,8 @@ SWEEPS = ("stones",)
 MPFC_TIMINGS = ("opt", "fixed")
 SOLVERS = ("miqp", "admm")
 STONE_FIELDS = ("d_min", "mpfc_timing", "solver", "horizon")
-TRUST = "trust_region"    # MpfcSettings.trust_region; absent from a spec: "stance" (the rule
-#                          the results committed before 2026-12-24 ran with, keys kept)
+TRUST = "trust_region"    # MpfcSettings.trust_region, in a spec only when not TRUST_ABSENT:
+TRUST_ABSENT = "stance"   # the rule the results committed before 2026-12-24 ran with
 TABLE_FIELDS = STONE_FIELDS + (BUDGET, TRUST)  # what the table groups by (BUDGET: MIQP's node budget)
 D_MINS = tuple(round(0.35 + 0.05 * k, 4) for k in range(8))     # 35..70 cm (fig. 5.11)
 
@@ -101,7 +101,7 @@ def stones_spec(d_min: float, seed: int, mpfc_timing: str = "opt", solver: str =
             "mpfc_timing": mpfc_timing, "solver": solver, "horizon": horizon}
     if miqp_max_nodes is not None:
         spec[BUDGET] = miqp_max_nodes
-    if trust_region != "stance":
+    if trust_region != TRUST_ABSENT:
         spec[TRUST] = trust_region
     from cfmpfc.control.mpfc import ControllerSettings
     mpfc_settings(spec, ControllerSettings())           # horizon etc.: the settings' own checks
@@ -114,7 +114,7 @@ def mpfc_settings(spec: dict, base):
     budget = {BUDGET: spec[BUDGET]} if BUDGET in spec else {}
     return replace(base, solver=spec["solver"], **budget, mpfc=replace(
         base.mpfc, horizon=spec["horizon"], optimise_timing=spec["mpfc_timing"] == "opt",
-        trust_region=spec.get(TRUST, "stance")))
+        trust_region=spec.get(TRUST, TRUST_ABSENT)))
 
 
 def run_trial(spec: dict) -> dict:
@@ -322,7 +322,7 @@ def stones_main(args: argparse.Namespace) -> int:
         print(f"wrote {plot_stones(rows, args.png)}")
     write_json(args.json, {"sweep": "stones", "trials_requested": args.trials,
                            "runs": [{k: v for k, v in json_row(r).items()
-                                     if not (k == TRUST and v == "stance")} for r in rows],
+                                     if not (k == TRUST and v == TRUST_ABSENT)} for r in rows],
                            "errors": [{"spec": e["spec"], "error": e["error"]} for e in errors]})
     return 0
 
@@ -332,7 +332,7 @@ def stones_rates(records: list[dict]) -> list[dict]:
     time of a walk, in the order of the combinations."""
     import numpy as np
 
-    records = [{**rec, "spec": {BUDGET: None, TRUST: "stance", **rec["spec"]}}  # the defaults
+    records = [{**rec, "spec": {BUDGET: None, TRUST: TRUST_ABSENT, **rec["spec"]}}  # absent fields
                for rec in records]
     rows = group_rates(records, TABLE_FIELDS)
     for r in rows:
