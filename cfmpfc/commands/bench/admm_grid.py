@@ -5,7 +5,9 @@ the reduced-order closed loop with the disturbances of `bench stones` (the same 
 function, the same seeded terrains for every cell, so the cells are paired). With m = 0 no
 ADMM iteration runs and rho is never used: that row is run once and shown for every rho.
 The trials run as Dask tasks (cfmpfc.commands.bench.sweep). Prints the grid with Wilson
-95 % intervals, writes `--json PATH` and a PNG heat map.
+95 % intervals, writes `--json PATH` and a PNG heat map. `--trust-region stance` runs the
+rule the committed grid (`data/sweeps/admm_grid.jsonl`) ran with; the default is the
+thesis's (MpfcSettings.trust_region, see `bench stones`).
 """
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ import numpy as np
 
 from cfmpfc.commands import write_json
 from cfmpfc.commands.bench.stones import run_trial, trial_spec
+from cfmpfc.transcription.alip_mpfc import TRUST_REGIONS
 from cfmpfc.commands.bench.sweep import add_sweep_arguments, group_rates, options_from, run_sweep
 
 RHOS = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0)
@@ -24,12 +27,13 @@ FIELDS = ("admm_iterations", "admm_rho")
 
 
 def grid_specs(rhos, iterations, trials: int, seed: int, d_min: float, horizon: int,
-               footstep_noise: float, state_noise: float) -> list[dict]:
+               footstep_noise: float, state_noise: float, trust_region: str = "thesis") -> list[dict]:
     specs = []
     for m in iterations:
         for rho in ([RHO_AT_M0] if m == 0 else rhos):
             specs += [trial_spec("admm", horizon, "opt", d_min, seed + k, footstep_noise, state_noise,
-                                 admm_rho=rho, admm_iterations=m) for k in range(trials)]
+                                 admm_rho=rho, admm_iterations=m, trust_region=trust_region)
+                      for k in range(trials)]
     return specs
 
 
@@ -44,6 +48,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--horizon", type=int, default=3, help="footstep horizon (3)")
     p.add_argument("--footstep-noise", type=float, default=0.01, help="touchdown error std, m (0.01)")
     p.add_argument("--state-noise", type=float, default=1.0, help="ALIP state noise scale (1.0)")
+    p.add_argument("--trust-region", choices=TRUST_REGIONS, default="thesis",
+                   help="when MPFC's trust region on p_1 applies (thesis, the default; stance: "
+                        "the committed grid's rule)")
     add_sweep_arguments(p, "out/sweeps/admm_grid.jsonl")
     p.add_argument("--png", default="out/bench_admm_grid.png", help="plot path ('' for none)")
     p.add_argument("--json", default=None, metavar="PATH", help="write the grid as JSON")
@@ -53,7 +60,7 @@ def main(args: argparse.Namespace) -> int:
     rhos = tuple(args.rhos or RHOS)
     iterations = tuple(args.iterations or ITERATIONS)
     specs = grid_specs(rhos, iterations, args.trials, args.seed, args.d_min, args.horizon,
-                       args.footstep_noise, args.state_noise)
+                       args.footstep_noise, args.state_noise, args.trust_region)
     try:
         records = run_sweep(run_trial, specs, args.results, options_from(args, "admm-grid"))
     except KeyboardInterrupt:

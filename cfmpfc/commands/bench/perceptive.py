@@ -27,11 +27,11 @@ from __future__ import annotations
 import argparse
 
 from cfmpfc.commands import write_json
+from cfmpfc.commands.bench.stones import D_MINS      # fig. 7.3 sweeps fig. 5.11's sizes
 from cfmpfc.commands.bench.sweep import add_sweep_arguments, group_rates, options_from, run_sweep
 
 MODES = {"ground_truth": (False, False), "perception": (True, False),
          "perceptive": (True, True)}          # (perceived footholds, estimated state)
-D_MINS = (0.35, 0.40, 0.45, 0.50, 0.55, 0.60, 0.65, 0.70)
 # footholds in force this long after each frame: above the measured perception cycle
 # (median 7-10 ms), fixed so that a trial's outcome depends on its spec only
 LATENCY_MS = 10.0

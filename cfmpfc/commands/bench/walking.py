@@ -49,11 +49,11 @@ from functools import partial
 from itertools import product
 
 from cfmpfc.commands import write_json
-from cfmpfc.commands.bench.stones import BUDGET, json_row, node_budget
+from cfmpfc.commands.bench.stones import (BUDGET, D_MINS, TRUST, TRUST_ABSENT, add_trust_region_argument,
+                                          json_row, node_budget)
 from cfmpfc.commands.bench.sweep import (add_sweep_arguments, format_rate, group_rates,
                                          options_from, run_sweep)
 from cfmpfc.sim.run_settings import MAX_START_OFFSET
-from cfmpfc.transcription.alip_mpfc import TRUST_REGIONS
 
 FIXED_SCENES = ("flat", "beam", "stairs", "blocks", "freeform")
 CFMPFC_SCENES = ("flat", "beam", "stairs", "blocks")      # CF-MPFC plans no yaw: no freeform
@@ -63,10 +63,7 @@ SWEEPS = ("stones",)
 MPFC_TIMINGS = ("opt", "fixed")
 SOLVERS = ("miqp", "admm")
 STONE_FIELDS = ("d_min", "mpfc_timing", "solver", "horizon")
-TRUST = "trust_region"    # MpfcSettings.trust_region, in a spec only when not TRUST_ABSENT:
-TRUST_ABSENT = "stance"   # the rule the results committed before 2026-12-24 ran with
 TABLE_FIELDS = STONE_FIELDS + (BUDGET, TRUST)  # what the table groups by (BUDGET: MIQP's node budget)
-D_MINS = tuple(round(0.35 + 0.05 * k, 4) for k in range(8))     # 35..70 cm (fig. 5.11)
 
 
 def trial_spec(terrain: str, seed: int | None = None, seconds: float | None = None,
@@ -202,10 +199,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    dest="budgets", metavar="NODES|none",
                    help="MIQP's node budget, its incumbent taken when spent (several: each MIQP "
                         "combination per budget; 'none': exact, the default)")
-    g.add_argument("--trust-region", nargs="+", choices=TRUST_REGIONS, default=["thesis"],
-                   help="when MPFC's trust region on p_1 applies (MpfcSettings.trust_region): "
-                        "thesis (once t_ss_min of the nominal single stance is left, sec. "
-                        "5.1.4; the default) or stance (from a stance's second solve on)")
+    add_trust_region_argument(g)
     g.add_argument("--png", default="out/bench_walking_stones.png", help="plot path ('' for none)")
 
 
@@ -321,8 +315,7 @@ def stones_main(args: argparse.Namespace) -> int:
     if args.png and rows:
         print(f"wrote {plot_stones(rows, args.png)}")
     write_json(args.json, {"sweep": "stones", "trials_requested": args.trials,
-                           "runs": [{k: v for k, v in json_row(r).items()
-                                     if not (k == TRUST and v == TRUST_ABSENT)} for r in rows],
+                           "runs": [json_row(r) for r in rows],
                            "errors": [{"spec": e["spec"], "error": e["error"]} for e in errors]})
     return 0
 

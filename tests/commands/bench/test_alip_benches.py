@@ -47,8 +47,9 @@ def test_bench_stones_json_shape(tmp_path):
     assert {(r["solver"], r["horizon"], r["timing"]) for r in runs} == {
         ("miqp", 2, "opt"), ("miqp", 2, "fixed"), ("miqp", 3, "opt"), ("admm", 2, "opt"), ("admm", 3, "opt")}
     for r in runs:
-        assert set(r) == {"solver", "horizon", "timing", "d_min", "trials", "successes", "errors", "rate",
-                          "wilson95"}
+        assert set(r) == {"solver", "horizon", "timing", "d_min", "trust_region", "trials", "successes",
+                          "errors", "rate", "wilson95"}
+        assert r["trust_region"] == "thesis"                     # the default rule, named
         assert r["trials"] == 2 and 0 <= r["successes"] <= 2 and r["errors"] == 0
         lo, hi = r["wilson95"]
         assert 0 <= lo <= r["rate"] <= hi <= 1

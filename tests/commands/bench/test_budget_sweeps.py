@@ -1,5 +1,6 @@
 """Budgeted MIQP trials in the success-rate sweeps: distinct specs (and results-file keys)
 beside the exact ones, whose committed results keep their keys and stay reused."""
+import dataclasses
 import json
 from pathlib import Path
 
@@ -27,11 +28,18 @@ def test_exact_stones_specs_keep_the_keys_of_the_committed_results():
     """Every exact trial of the committed fig. 8.2 grid is a spec the code still makes (no
     budget field), so a resumed sweep, with or without budgets, reuses it."""
     done = committed_exact_keys("stones_horizon.jsonl", stones.BUDGET)
-    exact = stones.grid_specs(("horizon",), [0.35], [2, 3, 4, 5, 6], 50, 0, 0.01, 1.0)
+    old = dict(trust_regions=["stance"])     # the rule those results ran with
+    exact = stones.grid_specs(("horizon",), [0.35], [2, 3, 4, 5, 6], 50, 0, 0.01, 1.0, **old)
     with_budget = stones.grid_specs(("horizon",), [0.35], [2, 3, 4, 5, 6], 50, 0, 0.01, 1.0,
-                                    budgets=(None, 150))
-    assert all(stones.BUDGET not in s for s in exact)
+                                    budgets=(None, 150), **old)
+    assert all(stones.BUDGET not in s and stones.TRUST not in s for s in exact)
     assert done <= {trial_key(s) for s in exact} and done <= {trial_key(s) for s in with_budget}
+    timing = committed_exact_keys("stones_timing.jsonl", stones.BUDGET)
+    assert timing <= {trial_key(s) for s in stones.grid_specs(
+        ("timing",), stones.D_MINS, [2], 50, 0, 0.01, 1.0, **old)}
+    # the default (thesis) rule's trials are new ones, never the committed results
+    fresh = stones.grid_specs(("timing", "horizon"), stones.D_MINS, [2, 3, 4, 5, 6], 50, 0, 0.01, 1.0)
+    assert not ({trial_key(s) for s in fresh} & (done | timing))
 
 
 def test_exact_walking_specs_keep_the_keys_of_the_committed_results():
@@ -140,3 +148,36 @@ def test_trust_region_specs_are_paired_and_reach_the_settings():
     assert got == ["stance", "thesis", "stance", "thesis"]
     with pytest.raises(ValueError, match="trust_region"):
         walking.stones_spec(0.35, 0, trust_region="never")
+
+
+def test_reduced_order_trust_region_specs_are_paired_and_reach_the_settings(tmp_path):
+    """bench stones --trust-region stance thesis: each configuration and seed under both
+    rules, "stance" without the field; only MpfcSettings.trust_region differs between
+    twins; the summary keeps one row per rule and the JSON's "stance" rows have no field."""
+    specs = stones.grid_specs(("timing",), [0.4], [2], 2, 0, 0.01, 1.0,
+                              trust_regions=["stance", "thesis"])
+    assert len(specs) == 2 * 2 * 2 and sum(stones.TRUST in s for s in specs) == 4
+    for s in specs:
+        if stones.TRUST in s:
+            twin = {k: v for k, v in s.items() if k != stones.TRUST}
+            assert twin in specs
+            a, b = stones.controller_settings(s), stones.controller_settings(twin)
+            assert (a.mpfc.trust_region, b.mpfc.trust_region) == ("thesis", "stance")
+            assert dataclasses.replace(a.mpfc, trust_region="stance") == b.mpfc and a.solver == b.solver
+    with pytest.raises(ValueError, match="trust_region"):
+        stones.trial_spec("miqp", 2, "opt", 0.35, 0, trust_region="never")
+    path = tmp_path / "r.jsonl"
+    with path.open("w") as fh:
+        for s in specs:
+            res = {"success": stones.TRUST in s or s["seed"] == 0, "reason": "x", "steps": 1,
+                   "sim_time": 1.0, "solves": 10, "fallbacks": 0, "solve_ms_median": 1.0,
+                   "solve_ms_max": 2.0}
+            fh.write(json.dumps({"key": trial_key(s), "spec": s, "result": res, "error": None}) + "\n")
+    out = tmp_path / "t.json"
+    assert main(["bench", "stones", "--grid", "timing", "--d-min", "0.4", "--trials", "2",
+                 "--trust-region", "stance", "thesis", "--results", str(path), "--summarise",
+                 "--json", str(out), "--png", "", "--no-progress"]) == 0
+    rows = json.loads(out.read_text())["runs"]
+    got = {(r["timing"], r.get(stones.TRUST, "absent")): r["successes"] for r in rows}
+    assert got == {("opt", "absent"): 1, ("fixed", "absent"): 1, ("opt", "thesis"): 2,
+                   ("fixed", "thesis"): 2}
