@@ -24,7 +24,7 @@ import numpy as np
 
 from cfmpfc.transcription.cascaded_functions import TD_AXIS, TD_ROWS
 from cfmpfc.transcription.cascaded_membership import OPEN, XY_SCALE, Z_SLAB
-from cfmpfc.transcription.whole_body_layout import D2_TO_PIN, D2V_TO_PIN, KIN_CON, KIN_ROWS, POS0
+from cfmpfc.transcription.whole_body_layout import D2_TO_PIN, D2V_TO_PIN, KIN_CON, KIN_ROWS, POS0, VEL0
 
 VERSION = 1            # of the C API and data layout (cfm_solver.h: CFM_SOLVER_VERSION)
 RUNTIME = {"VX", "VY"}  # defaults of what each tick may change (cfm_set_command): not hashed
@@ -84,7 +84,7 @@ def solver_data(nlp, solver, settings) -> SolverData:
              N_MEMBER=nlp.c_member[0].stop - nlp.c_member[0].start,
              NNZ_MEMBER=len(solver._slot_csc), N_CON_WB=ws.n_con, N_VAR_WB=wb.n_var,
              N_STEP_WB=wb.n_step, TD_ROWS=TD_ROWS, KIN_ROWS=KIN_ROWS, KIN_CON=KIN_CON,
-             POS0=POS0, FIRST_STANCE=g.first_stance)
+             POS0=POS0, VEL0=VEL0, FIRST_STANCE=g.first_stance)
     for name in FAMILIES:
         if name in fam:
             f = fam[name]
@@ -98,6 +98,7 @@ def solver_data(nlp, solver, settings) -> SolverData:
     # row / residual blocks: [row start, rows, nnz start, nnz]
     empty = (slice(0, 0), slice(0, 0))
     blocks = {"r_cost": wb.r_cost, "r_lin": wb.r_lin, "r_swing": wb.r_swing, "r_foot": wb.r_foot,
+              "r_swing_mid": wb.r_swing_mid,
               "c_init": wb.c_init, "c_colloc": wb.c_colloc, "c_dyn_full": wb.c_dyn_full,
               "c_dyn_pass": getattr(wb, "c_dyn_pass", empty), "c_kin": wb.c_kin,
               "c_joint": wb.c_joint, "c_torque": wb.c_torque, "c_fric": wb.c_fric,
@@ -123,6 +124,7 @@ def solver_data(nlp, solver, settings) -> SolverData:
     A["kin_val_rows"], A["kin_con_src"] = wb._kin_val_rows, wb._kin_con_src
     A["kin_pos_src"], A["kin_pos_dst"] = wb._kin_pos_src, wb._kin_pos_dst
     A["swing_gather"], A["foot_gather"] = wb._swing_gather, wb._foot_gather
+    A["kin_vel_src"], A["kin_vel_dst"], A["mid_gather"] = wb._kin_vel_src, wb._kin_vel_dst, wb._mid_gather
     A["dual_src"] = wb._dual_src
     A["fric_vals"] = wb._fric_vals
     td = fam["cf_td"]
@@ -153,6 +155,7 @@ def solver_data(nlp, solver, settings) -> SolverData:
              MU=wbs.mu, PELVIS_HEIGHT=wbs.pelvis_height, STANCE_WIDTH=wbs.stance_width,
              SWING_HEIGHT=wbs.swing_height, SWING_DECAY=wbs.swing_decay,
              W_SWING=w.swing, W_FOOTHOLD=w.foothold, W_SEPARATION=w.separation,
+             W_SWING_MIDPOINT=w.swing_midpoint,
              MIN_SEPARATION=wbs.min_separation, VX=wbs.velocity[0], VY=wbs.velocity[1],
              ALIP_OMEGA=am.omega, ALIP_MG=am.mass * am.gravity,
              Z_SLAB=Z_SLAB, OPEN=OPEN, XY_SCALE=XY_SCALE,

@@ -80,6 +80,7 @@ class CfmpfcWalkerSettings:
     swing_margin: float = 0.03
     swing_margin_behind: float = 0.0        # growth past every far face in x [m]
     swing_margin_drop: float = 0.12         # ... and more past one with a drop >= 10 cm
+    swing_midpoint: float = 0.0             # the planner's CostWeights.swing_midpoint (0: off)
     start_sway_s: float = 0.4               # gait initiation sway before walking [s]
     max_expired_s: float = 0.2
     max_bad_s: float = 0.02
@@ -101,8 +102,9 @@ class CfmpfcWalkerSettings:
                      "decay_s", "foot_margin_x", "foot_margin_open", "roomy_depth",
                      "roomy_back_per_rise",
                      "swing_margin", "swing_margin_drop",
-                     "swing_margin_behind", "start_sway_s"):
-            zero_ok = "margin" in name or name in ("roomy_back_per_rise", "start_sway_s")
+                     "swing_margin_behind", "start_sway_s", "swing_midpoint"):
+            zero_ok = "margin" in name or name in ("roomy_back_per_rise", "start_sway_s",
+                                                   "swing_midpoint")
             x, low = getattr(self, name), 0.0 if zero_ok else 1e-12
             if not (isinstance(x, (int, float)) and math.isfinite(x) and x >= low):
                 raise ValueError(f"CfmpfcWalkerSettings.{name}: expected "

@@ -415,4 +415,13 @@ class CascadedNlp(FootholdRestriction):
         return out
 
 
-__all__ = ["CascadedNlp", "CascadedSettings", "CascadedPlan", "stance_of"]
+def with_swing_midpoint(settings: CascadedSettings | None, weight: float) -> CascadedSettings:
+    """``settings`` (None: the defaults) with the whole-body cost's between-knot swing
+    clearance at ``weight`` (`CostWeights.swing_midpoint`)."""
+    base = settings or CascadedSettings()
+    wb = base.whole_body
+    weights = dataclasses.replace(wb.weights, swing_midpoint=float(weight))
+    return dataclasses.replace(base, whole_body=dataclasses.replace(wb, weights=weights))
+
+
+__all__ = ["CascadedNlp", "CascadedSettings", "CascadedPlan", "stance_of", "with_swing_midpoint"]

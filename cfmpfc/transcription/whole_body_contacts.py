@@ -13,7 +13,8 @@ friction.
   changes type when the schedule moves (see ``cfmpfc.sqp.sparse_qp``, stable types).
 
 The ``kin`` function family returns the no-slip and rod rows followed by the four contact
-point positions; the positions also feed the swing-clearance and touchdown-target costs.
+points' positions and world velocities; they also feed the swing-clearance (at the knots and
+between them) and touchdown-target costs.
 """
 from __future__ import annotations
 
@@ -24,7 +25,8 @@ from cfmpfc.transcription.whole_body_layout import INF, KIN_CON, KIN_ROWS, POS0
 
 
 def kinematics_expression(sym, cassie):
-    """SX builder of the ``kin`` family: 10 no-slip rows, 2 rod rows, 4 x 3 positions."""
+    """SX builder of the ``kin`` family: 10 no-slip rows, 2 rod rows, 4 x 3 positions, 4 x 3
+    velocities."""
     cids = list(cassie.contact_frame_ids)
     loops = list(cassie.loop_frame_ids)
 
@@ -45,7 +47,7 @@ def kinematics_expression(sym, cassie):
             rel = ca.vertcat(*sym.frame_velocity(q, v, a))[:3] - \
                 ca.vertcat(*sym.frame_velocity(q, v, b))[:3]
             rows.append(ca.dot(d, rel) / ca.norm_2(d))
-        return ca.vertcat(*rows, *pos)
+        return ca.vertcat(*rows, *pos, *vel)
 
     return kin
 

@@ -17,6 +17,22 @@ Gauss-Newton Hessian R'R is exact for them.
   (``CostWeights.separation``). Nothing else in 8.15 keeps the legs apart, and hip roll
   is nearly free (Q_q 0.01): approaching the 20 cm block's far edge the plans swung the
   foot across the stance foot's line (6 cm past it) and the tarsus met the edge.
+- one more not in 8.16: the same clearance between the knots (``CostWeights.swing_midpoint``,
+  0 = the thesis cost). The knots are 50 ms apart; a foot rising 30 cm onto a block moves
+  ~10 cm between two of them, and the chord from a knot below the edge to one above the
+  top, which the tracker follows, ran through the face while both knots kept their
+  clearance. The point is the midpoint of the trapezoidal interpolation of intervals
+  1..K-1 (interval 0 starts at the measured state), mapped to first order:
+  (p_k + p_k+1)/2 + h_k/8 (J_k v_k - J_k+1 v_k+1), from q(t) = q_k + t v_k + t^2/(2 h_k)
+  (v_k+1 - v_k). Its Jacobian is the end knot's part only (1/2 J_p - h_k/8 J_v at k+1), so
+  the row lies in one stage of the OCP form (`cfmpfc.sqp.ocp_qp`): the value is exact,
+  the step is steered through the later knot. A point extrapolated from the end knot
+  alone, p_k+1 - h_k/2 J v_k+1, is stage-local with an exact Jacobian, but the plan can
+  move it by its choice of v_k+1 (it equals the forward Euler point from knot k): with it
+  the closed loop fell at the 20 cm block from 12 of 12 starts. Since the Jacobian is
+  partial, a solve to tolerance stalls with it (|d| stays ~2e-3 and the line search gives
+  up), so it is off by default and meant for real-time iterations: `sim cfmpfc
+  --swing-midpoint 4000` (the blocks course: README, "CF-MPFC in closed loop").
 """
 from __future__ import annotations
 
@@ -25,7 +41,8 @@ import numpy as np
 
 from cfmpfc.models.symbolic import quat_conj_mul, quat_log
 from cfmpfc.transcription.reference import base_path, clearance_profile
-from cfmpfc.transcription.whole_body_layout import D2_TO_PIN, D2V_TO_PIN, KIN_ROWS, POS0, family_pattern
+from cfmpfc.transcription.whole_body_layout import (D2_TO_PIN, D2V_TO_PIN, KIN_ROWS, POS0, VEL0,
+                                                    family_pattern)
 
 
 def cost_expression():
@@ -69,8 +86,21 @@ class CostTerms:
         self.r_foot = res.add(4 * K, np.concatenate(rr), np.concatenate(rc))
         self._foot_gather = np.concatenate([(4 * j + 2 * f + a) * nv + foot_cols[f][a]
                                             for j in range(K) for f in range(2) for a in range(2)])
+        # between-knot clearance at knots 2..K: a point's position (dq) and velocity (dq, dv) columns
+        mid_cols = [np.union1d(self._pos_cols[i], kc[(kr >= VEL0 + 3 * i) & (kr < VEL0 + 3 + 3 * i)])
+                    for i in range(4)]
+        rr = [np.full(len(mid_cols[i]), 4 * (j - 1) + i) for j in range(1, K) for i in range(4)]
+        rc = [np.r_[L.DQ[j + 1], L.DV[j + 1]][mid_cols[i]] for j in range(1, K) for i in range(4)]
+        self.r_swing_mid = res.add(4 * (K - 1), np.concatenate(rr), np.concatenate(rc))
+        self._mid_gather = np.concatenate([(4 * (j - 1) + i) * 2 * nv + mid_cols[i]
+                                           for j in range(1, K) for i in range(4)])
+        sel = kr >= VEL0
+        self._kin_vel_src = (np.arange(kin.knots)[:, None] * len(kr) + np.flatnonzero(sel)[None]).ravel()
+        self._kin_vel_dst = np.ravel_multi_index(
+            (np.repeat(np.arange(kin.knots), sel.sum()), np.tile((kr[sel] - VEL0) // 3, kin.knots),
+             np.tile((kr[sel] - VEL0) % 3, kin.knots), np.tile(kc[sel], kin.knots)), (K, 4, 3, 2 * nv))
         # dense scatter of the kin Jacobian's position rows: buffer index -> (j, i, axis, col)
-        sel = (kr >= POS0) & (kc < nv)
+        sel = (kr >= POS0) & (kr < VEL0) & (kc < nv)
         self._kin_pos_src = (np.arange(kin.knots)[:, None] * len(kr) + np.flatnonzero(sel)[None]).ravel()
         self._kin_pos_dst = np.ravel_multi_index(
             (np.repeat(np.arange(kin.knots), sel.sum()), np.tile((kr[sel] - POS0) // 3, kin.knots),
@@ -123,6 +153,12 @@ class CostTerms:
         swinging = ~np.isnan(frac)[:, [0, 0, 1, 1]]
         self._phi_des = phi_des
         self._s_swing = np.where(swinging, np.sqrt(2 * wk[1:, None] * alpha[:, None] * w.swing), 0.0)
+        # ... and at the midpoints of intervals 1..K-1, weighted by the interval
+        frac = self.gait.swing_fraction((times[1:-1] + times[2:]) / 2)
+        self._phi_mid = clearance_profile(frac, s.swing_height)[:, [0, 0, 1, 1]]
+        alpha = s.swing_decay ** (np.arange(1, K) + 0.5)
+        self._s_mid = np.where(~np.isnan(frac)[:, [0, 0, 1, 1]],
+                               np.sqrt(2 * h[1:, None] * alpha[:, None] * w.swing_midpoint), 0.0)
         # touchdown target: half a stride ahead of the pelvis path, at the nominal width
         td = contact[1:, [0, 2]] & ~contact[:-1, [0, 2]]                  # (K, 2) feet
         stride = np.array(s.velocity) * (s.gait.t_ss + s.gait.t_ds) / 2
@@ -142,11 +178,17 @@ class CostTerms:
         r[self.r_cost[0]] = cr
         lin = z[self.zs[2].start:]                  # [lambda_c | lambda_h | u], contiguous
         r[self.r_lin[0]] = self._lin_s * (lin - self._lin_ref)
-        pos = kin_values.reshape(K, KIN_ROWS)[:, POS0:].reshape(K * 4, 3)
+        pos = kin_values.reshape(K, KIN_ROWS)[:, POS0:VEL0].reshape(K * 4, 3)
         phi, grad = self.terrain.distance(pos)
         psi = self._phi_des.ravel() - phi
         sw = self._s_swing.ravel() * (psi > 0)
         r[self.r_swing[0]] = sw * psi
+        P, V = pos.reshape(K, 4, 3), kin_values.reshape(K, KIN_ROWS)[:, VEL0:].reshape(K, 4, 3)
+        h8 = self.h[1:, None, None] / 8
+        phi_m, grad_m = self.terrain.distance(((P[:-1] + P[1:]) / 2 + h8 * (V[:-1] - V[1:])).reshape(-1, 3))
+        psi_m = self._phi_mid.ravel() - phi_m
+        sm = self._s_mid.ravel() * (psi_m > 0)
+        r[self.r_swing_mid[0]] = sm * psi_m
         mid = pos.reshape(K, 2, 2, 3).mean(2)[..., :2].ravel()             # toe-heel midpoints
         rf = (self._s_foot * (mid - self._foot_target)).reshape(K, 2, 2)
         m = mid.reshape(K, 2, 2)
@@ -162,6 +204,12 @@ class CostTerms:
         Jp[self._kin_pos_dst] = kin_jac[self._kin_pos_src]
         rows = -(sw[:, None] * np.einsum("pa,pav->pv", grad, Jp.reshape(K * 4, 3, nv)))
         R[self.r_swing[1]] = rows.ravel()[self._swing_gather]
+        Jv = np.zeros(K * 4 * 3 * 2 * nv)
+        Jv[self._kin_vel_dst] = kin_jac[self._kin_vel_src]
+        Jm = -h8[..., None] * Jv.reshape(K, 4, 3, 2 * nv)[1:]          # end knots 2..K
+        Jm[..., :nv] += Jp.reshape(K, 4, 3, nv)[1:] / 2
+        rows = -(sm[:, None] * np.einsum("pa,pav->pv", grad_m, Jm.reshape(-1, 3, 2 * nv)))
+        R[self.r_swing_mid[1]] = rows.ravel()[self._mid_gather]
         Jm = Jp.reshape(K, 2, 2, 3, nv).mean(2)[:, :, :2]                   # (K, foot, xy, nv)
         Jf = self._s_foot.reshape(K, 2, 2, 1) * Jm
         # d(hinge) = -(J_left,y - J_right,y)

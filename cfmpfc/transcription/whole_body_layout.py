@@ -16,7 +16,8 @@ from cfmpfc.sqp.codegen import CodegenSettings
 from cfmpfc.transcription.reference import GaitSettings
 
 INF = np.inf
-POS0, KIN_ROWS, KIN_CON = 12, 24, 16   # kin family: 10 no-slip + 2 rod rows, then positions
+# kin family: 10 no-slip + 2 rod rows, then the 4 contact points' positions and velocities
+POS0, VEL0, KIN_ROWS, KIN_CON = 12, 24, 36, 16
 D2_TO_PIN = np.r_[4, 5, 6, 1, 2, 3, 0, 7:19]   # table D.2 q order [w x y z, xyz, joints]
 D2V_TO_PIN = np.r_[3, 4, 5, 0, 1, 2, 6:18]     # table D.2 v order [angular, linear, joints]
 
@@ -53,12 +54,13 @@ class CostWeights:
     swing: float = 4000.0           # Q_psi, table D.1
     foothold: float = 0.0           # touchdown target (not in 8.15; see WholeBodyNlp)
     separation: float = 1e4         # swing foot's lateral gap to the stance foot (not in 8.15)
+    swing_midpoint: float = 0.0     # clearance between knots (not in 8.16; 0 = the thesis cost)
 
     def __post_init__(self):
         for name, n in (("q", 19), ("quat", 3), ("v", 18), ("lam", 14), ("u", 10),
                         ("q_T", 19), ("quat_T", 3), ("v_T", 18)):
             object.__setattr__(self, name, _weights(f"CostWeights.{name}", getattr(self, name), n))
-        for name in ("swing", "foothold", "separation"):
+        for name in ("swing", "foothold", "separation", "swing_midpoint"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
                 raise ValueError(f"CostWeights.{name}: expected >= 0, got {v!r}")
@@ -193,4 +195,4 @@ def family_pattern(fam, knot_cols):
 
 
 __all__ = ["CostWeights", "IterateLayout", "RowBlocks", "Trajectory", "WholeBodySettings",
-           "family_pattern", "INF", "POS0", "KIN_ROWS", "KIN_CON", "D2_TO_PIN", "D2V_TO_PIN"]
+           "family_pattern", "INF", "POS0", "VEL0", "KIN_ROWS", "KIN_CON", "D2_TO_PIN", "D2V_TO_PIN"]

@@ -5,7 +5,7 @@
 
 #include "cfmpfc_cassie.h"
 
-#define CFM_LAYOUT_HASH "90459adf9627700c2301ad30"
+#define CFM_LAYOUT_HASH "a00ceef0543481a4060ce714"
 #define CFM_VERSION 1
 #define CFM_K 16
 #define CFM_NT 3
@@ -17,12 +17,12 @@
 #define CFM_S 2
 #define CFM_N_VAR 907
 #define CFM_N_STEP 890
-#define CFM_N_RES 1076
+#define CFM_N_RES 1136
 #define CFM_N_CON 1459
-#define CFM_NNZ_R 3046
+#define CFM_NNZ_R 4486
 #define CFM_NNZ_C 19253
-#define CFM_NNZ_P 3362
-#define CFM_N_GN 14842
+#define CFM_NNZ_P 8897
+#define CFM_N_GN 32842
 #define CFM_SLOTS 8
 #define CFM_M_ROWS 12
 #define CFM_N_MEMBER 36
@@ -31,9 +31,10 @@
 #define CFM_N_VAR_WB 883
 #define CFM_N_STEP_WB 866
 #define CFM_TD_ROWS 8
-#define CFM_KIN_ROWS 24
+#define CFM_KIN_ROWS 36
 #define CFM_KIN_CON 16
 #define CFM_POS0 12
+#define CFM_VEL0 24
 #define CFM_FIRST_STANCE 0
 #define CFM_COLLOC_ROWS 18
 #define CFM_COLLOC_NNZ 138
@@ -41,7 +42,7 @@
 #define CFM_DYN_FULL_NNZ 926
 #define CFM_DYN_PASS_ROWS 8
 #define CFM_DYN_PASS_NNZ 494
-#define CFM_KIN_NNZ 410
+#define CFM_KIN_NNZ 662
 #define CFM_COST_ROWS 40
 #define CFM_COST_NNZ 60
 #define CFM_HAS_DYN_PASS 1
@@ -51,19 +52,20 @@
 #define CFM_B_R_LIN 1
 #define CFM_B_R_SWING 2
 #define CFM_B_R_FOOT 3
-#define CFM_B_C_INIT 4
-#define CFM_B_C_COLLOC 5
-#define CFM_B_C_DYN_FULL 6
-#define CFM_B_C_DYN_PASS 7
-#define CFM_B_C_KIN 8
-#define CFM_B_C_JOINT 9
-#define CFM_B_C_TORQUE 10
-#define CFM_B_C_FRIC 11
-#define CFM_B_C_STANCE 12
-#define CFM_B_C_TD 13
-#define CFM_B_C_STITCH 14
-#define CFM_B_C_ALIP0 15
-#define CFM_B_C_MEMBER 16
+#define CFM_B_R_SWING_MID 4
+#define CFM_B_C_INIT 5
+#define CFM_B_C_COLLOC 6
+#define CFM_B_C_DYN_FULL 7
+#define CFM_B_C_DYN_PASS 8
+#define CFM_B_C_KIN 9
+#define CFM_B_C_JOINT 10
+#define CFM_B_C_TORQUE 11
+#define CFM_B_C_FRIC 12
+#define CFM_B_C_STANCE 13
+#define CFM_B_C_TD 14
+#define CFM_B_C_STITCH 15
+#define CFM_B_C_ALIP0 16
+#define CFM_B_C_MEMBER 17
 #define CFM_N_S2S 1
 #define CFM_ST_NNZ 114
 #define CFM_TD_FAM_NNZ 1536
@@ -88,6 +90,7 @@
 #define CFM_W_SWING (4000.0)
 #define CFM_W_FOOTHOLD (0.0)
 #define CFM_W_SEPARATION (10000.0)
+#define CFM_W_SWING_MIDPOINT (0.0)
 #define CFM_MIN_SEPARATION (0.12)
 #define CFM_VX (0.5)
 #define CFM_VY (0.0)
@@ -116,30 +119,30 @@
 #define CFM_LS_THETA_MIN (1e-06)
 #define CFM_LS_ARMIJO (0.0001)
 
-#define CFM_BLOCKS_LEN 68
-extern const int cfm_blocks[68];
+#define CFM_BLOCKS_LEN 72
+extern const int cfm_blocks[72];
 #define CFM_R_ALIP_LEN 8
 extern const int cfm_r_alip[8];
 #define CFM_R_STEP_LEN 12
 extern const int cfm_r_step[12];
 #define CFM_C_S2S_LEN 4
 extern const int cfm_c_s2s[4];
-#define CFM_RES_ROWS_LEN 3046
-extern const int cfm_res_rows[3046];
-#define CFM_RES_COLS_LEN 3046
-extern const int cfm_res_cols[3046];
-#define CFM_GN_E1_LEN 14842
-extern const int cfm_gn_e1[14842];
-#define CFM_GN_E2_LEN 14842
-extern const int cfm_gn_e2[14842];
-#define CFM_GN_TARGET_LEN 14842
-extern const int cfm_gn_target[14842];
+#define CFM_RES_ROWS_LEN 4486
+extern const int cfm_res_rows[4486];
+#define CFM_RES_COLS_LEN 4486
+extern const int cfm_res_cols[4486];
+#define CFM_GN_E1_LEN 32842
+extern const int cfm_gn_e1[32842];
+#define CFM_GN_E2_LEN 32842
+extern const int cfm_gn_e2[32842];
+#define CFM_GN_TARGET_LEN 32842
+extern const int cfm_gn_target[32842];
 #define CFM_GN_DIAG_LEN 890
 extern const int cfm_gn_diag[890];
 #define CFM_P_INDPTR_LEN 891
 extern const int cfm_P_indptr[891];
-#define CFM_P_INDICES_LEN 3362
-extern const int cfm_P_indices[3362];
+#define CFM_P_INDICES_LEN 8897
+extern const int cfm_P_indices[8897];
 #define CFM_A_INDPTR_LEN 891
 extern const int cfm_A_indptr[891];
 #define CFM_A_INDICES_LEN 19253
@@ -168,6 +171,12 @@ extern const int cfm_kin_pos_dst[2304];
 extern const int cfm_swing_gather[768];
 #define CFM_FOOT_GATHER_LEN 960
 extern const int cfm_foot_gather[960];
+#define CFM_KIN_VEL_SRC_LEN 4032
+extern const int cfm_kin_vel_src[4032];
+#define CFM_KIN_VEL_DST_LEN 4032
+extern const int cfm_kin_vel_dst[4032];
+#define CFM_MID_GATHER_LEN 1440
+extern const int cfm_mid_gather[1440];
 #define CFM_DUAL_SRC_LEN 1280
 extern const int cfm_dual_src[1280];
 #define CFM_FRIC_VALS_LEN 9

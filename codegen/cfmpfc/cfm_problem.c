@@ -196,6 +196,18 @@ static void cost_update(cfm_solver *s) {              /* CostTerms._cost_update 
       s->phi_des[4 * j + i] = swinging ? CFM_SWING_HEIGHT * sin(M_PI * cl) : 0.0;
       s->s_swing[4 * j + i] = swinging ? sqrt(2 * wk[j + 1] * alpha * CFM_W_SWING) : 0.0;
     }
+    /* ... and at the midpoints of intervals 1..K-1, weighted by the interval */
+    if (j > 0) {
+      double am = pow(CFM_SWING_DECAY, j + 0.5);
+      for (int f = 0; f < 2; ++f) frac[f] = swing_fraction((s->times[j] + s->times[j + 1]) / 2, f);
+      for (int i = 0; i < 4; ++i) {
+        double fr = frac[i / 2];
+        int swinging = !isnan(fr);
+        double cl = fr < 0 ? 0 : (fr > 1 ? 1 : fr);
+        s->phi_mid[4 * (j - 1) + i] = swinging ? CFM_SWING_HEIGHT * sin(M_PI * cl) : 0.0;
+        s->s_mid[4 * (j - 1) + i] = swinging ? sqrt(2 * s->h[j] * am * CFM_W_SWING_MIDPOINT) : 0.0;
+      }
+    }
     for (int f = 0; f < 2; ++f) {
       int i = 2 * f;
       int td = s->contact[4 * (j + 1) + i] && !s->contact[4 * j + i];
@@ -345,6 +357,18 @@ int cfm_evaluate(cfm_solver *s, const double *z, cfm_values *out, int der) {
     s->sw[p] = s->s_swing[p] * (psi > 0 ? 1.0 : 0.0);
     r[B(R_SWING, 0) + p] = s->sw[p] * psi;
   }
+  /* midpoints of intervals 1..K-1: (p_k + p_k+1)/2 + h_k/8 (J_k v_k - J_k+1 v_k+1); kin index j = knot j + 1 */
+  double midp[12 * CFM_K], phi_m[4 * CFM_K];
+  for (int j = 1; j < K; ++j)
+    for (int i = 0; i < 12; ++i)
+      midp[12 * (j - 1) + i] = (pos[12 * (j - 1) + i] + pos[12 * j + i]) / 2 + s->h[j] / 8 *
+          (s->kin_val[CFM_KIN_ROWS * (j - 1) + CFM_VEL0 + i] - s->kin_val[CFM_KIN_ROWS * j + CFM_VEL0 + i]);
+  cfm_distance(s, midp, 4 * (K - 1), phi_m, s->grad_m);
+  for (int p = 0; p < 4 * (K - 1); ++p) {
+    double psi = s->phi_mid[p] - phi_m[p];
+    s->sm[p] = s->s_mid[p] * (psi > 0 ? 1.0 : 0.0);
+    r[B(R_SWING_MID, 0) + p] = s->sm[p] * psi;
+  }
   for (int j = 0; j < K; ++j)
     for (int f = 0; f < 2; ++f)
       for (int a = 0; a < 2; ++a) {
@@ -368,6 +392,16 @@ int cfm_evaluate(cfm_solver *s, const double *z, cfm_values *out, int der) {
       int idx = cfm_swing_gather[i], p = idx / nv, col = idx % nv;
       const double *J = s->Jp + 3 * nv * p, *gr = s->grad + 3 * p;
       R[B(R_SWING, 2) + i] = -(s->sw[p] * (gr[0] * J[col] + gr[1] * J[nv + col] + gr[2] * J[2 * nv + col]));
+    }
+    memset(s->Jv, 0, sizeof(s->Jv));
+    for (int i = 0; i < CFM_KIN_VEL_SRC_LEN; ++i) s->Jv[cfm_kin_vel_dst[i]] = s->kin_jac[cfm_kin_vel_src[i]];
+    for (int i = 0; i < B(R_SWING_MID, 3); ++i) {   /* -sm grad'(J_p/2 - h/8 J_v) at the end knot */
+      int idx = cfm_mid_gather[i], p = idx / (2 * nv), col = idx % (2 * nv);   /* p = 4 (j - 1) + point */
+      const double *Jv = s->Jv + 6 * nv * (p + 4), *Jq = s->Jp + 3 * nv * (p + 4), *gr = s->grad_m + 3 * p;
+      double h8 = s->h[p / 4 + 1] / 8, acc = 0.0;
+      for (int a = 0; a < 3; ++a)
+        acc += gr[a] * ((col < nv ? Jq[a * nv + col] / 2 : 0.0) - h8 * Jv[a * 2 * nv + col]);
+      R[B(R_SWING_MID, 2) + i] = -s->sm[p] * acc;
     }
     for (int i = 0; i < B(R_FOOT, 3); ++i) {
       int idx = cfm_foot_gather[i], row = idx / nv, col = idx % nv;   /* row = 4 j + 2 f + a */

@@ -9,7 +9,7 @@
 
 /* wb_colloc_jac(q0[19], q1[19], v0[18], v1[18], h[1]) -> value[18x1], jacobian[18x72] */
 /* wb_dyn_full_jac(q[19], v[18], v1[18], lc[12], lh[2], u[10], h[1]) -> value[18x1], jacobian[18x78] */
-/* wb_kin_jac(q[19], v[18]) -> value[24x1], jacobian[24x36] */
+/* wb_kin_jac(q[19], v[18]) -> value[36x1], jacobian[36x36] */
 /* wb_cost_jac(q[19], v[18], qref[19], vref[18], wo[3], wq[19], wv[18]) -> value[40x1], jacobian[40x36] */
 /* wb_dyn_pass_jac(q[19], v[18], v1[18], lc[12], lh[2], h[1]) -> value[8x1], jacobian[8x68] */
 /* cf_td_jac(q[19]) -> value[8x1], jacobian[8x18] */
@@ -26,7 +26,7 @@
 #define CFMPFC_TORQUE_KNOTS 3
 #define CFMPFC_N_VAR 907
 #define CFMPFC_N_STEP 890
-#define CFMPFC_N_RES 1076
+#define CFMPFC_N_RES 1136
 #define CFMPFC_N_CON 1459
 #define CFMPFC_SLOTS 8  /* halfspace rows per footstep (+1 plane row) */
 

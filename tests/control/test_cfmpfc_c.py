@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from cfmpfc.control.cfmpfc import CfMpfc, CfmpfcSettings
-from cfmpfc.control.cfmpfc_c import DEFAULT_PACKAGE, CSolver, library_path, read_ticks, terrain_query
+from cfmpfc.control.cfmpfc_c import (DEFAULT_PACKAGE, CSolver, library_path, package_sources, read_ticks,
+                                     terrain_query)
 from cfmpfc.models.cassie import load_cassie
-from cfmpfc.sqp.codegen import CodegenSettings
+from cfmpfc.sqp.codegen import CodegenSettings, build_c_library
 from cfmpfc.terrain import ConvexFoothold, FootholdSet
 from cfmpfc.terrain import terrain as T
 from cfmpfc.terrain.terrain import Box, Terrain
@@ -97,6 +98,40 @@ def test_c_iterates_equal_python_on_the_recorded_ticks(cassie, pair, library):
     t, q, v = states[-1]
     a, b = py.step(t + 0.05, q, v, fs, iterations=15), cc.step(t + 0.05, q, v, fs, iterations=15)
     assert b.sqp.iterations == a.sqp.iterations > 1 and relative(a.sqp.z, b.sqp.z) <= RTOL
+
+
+@pytest.mark.slow
+def test_c_iterates_equal_python_with_the_between_knot_clearance(cassie, settings, tmp_path_factory):
+    """A package generated with `codegen cfmpfc --solver --swing-midpoint 4000` (the rows
+    on, as `sim cfmpfc --swing-midpoint 4000` plans): the same iterates on its recorded
+    ticks, on which the rows are active."""
+    from cfmpfc.commands.codegen.cfmpfc import export
+    from cfmpfc.transcription.cascaded import with_swing_midpoint
+    out = tmp_path_factory.mktemp("package_midpoint")
+    export(out, solver=True, swing_midpoint=4000.0)
+    built = build_c_library(package_sources(out), "cfmpfc_solver_midpoint",   # -O0: a quick build
+                            CodegenSettings(flags=("-O0", "-fPIC", "-shared")))
+    if built.library is None:
+        pytest.skip(f"C solver not buildable here: {built.record.message}")
+    lib = str(built.record.library)
+    s = with_swing_midpoint(settings, 4000.0)
+    boxes, footholds, velocity, states = read_ticks(out / "ticks.txt")
+    nlp = CascadedNlp(cassie, T.flat(), s)
+    nlp_c = CascadedNlp(cassie, T.flat(), s, nlp.wb.fn, nlp.fn)
+    for n in (nlp, nlp_c):
+        n.wb.terrain = terrain_query(boxes)
+    py = CfMpfc(nlp)
+    cc = CfMpfc(nlp_c, CfmpfcSettings(backend="c", c_library=lib))
+    fs = FootholdSet(footholds)
+    rows, active = [], 0
+    for t, q, v in states:
+        rows += replay(py, cc, [(t, q, v)], fs)
+        active += int(np.count_nonzero(py.solver.values.r[nlp.wb.r_swing_mid[0]]))
+    check_same(rows)
+    assert active > 0
+    with pytest.raises(ValueError, match="regenerate"):        # the committed package: weight 0
+        CfMpfc(CascadedNlp(cassie, T.flat(), s, nlp.wb.fn, nlp.fn),
+               CfmpfcSettings(backend="c", c_library=str(library_path(None))))
 
 
 def test_c_iterates_equal_python_on_yawed_stones(cassie, settings, library):

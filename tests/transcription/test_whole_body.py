@@ -39,6 +39,13 @@ def nlp(cassie, settings, functions):
     return WholeBodyNlp(cassie, flat(), settings, functions)
 
 
+@pytest.fixture(scope="session")
+def nlp_mid(cassie, settings, functions):
+    """The same problem with the between-knot clearance on (CostWeights.swing_midpoint)."""
+    weights = dataclasses.replace(settings.weights, swing_midpoint=4000.0)
+    return WholeBodyNlp(cassie, flat(), dataclasses.replace(settings, weights=weights), functions)
+
+
 def standing_start(nlp, t=0.0):
     q0, v0 = nlp.nominal.q.copy(), np.zeros(nlp.nv)
     rough = nlp.pack(np.tile(q0, (nlp.K + 1, 1)), np.zeros((nlp.K + 1, nlp.nv)),
@@ -100,9 +107,11 @@ def test_compiled_functions_equal_casadi(functions):
             assert np.allclose(x, y, rtol=1e-10, atol=1e-10), fam.name
 
 
-def test_linearised_qp_equals_finite_differences(nlp, cassie):
+def test_linearised_qp_equals_finite_differences(nlp_mid, cassie):
     """At a random iterate in single stance, R and C (hence the QP) match central
-    differences along every step direction, and the QP is the Gauss-Newton one."""
+    differences along every step direction (the between-knot clearance rows: along their
+    end knot's), and the QP is the Gauss-Newton one of R."""
+    nlp = nlp_mid
     rng = np.random.default_rng(1)
     standing_start(nlp, t=0.3)
     z = nlp.reference_guess()
@@ -126,12 +135,23 @@ def test_linearised_qp_equals_finite_differences(nlp, cassie):
         nlp.evaluate(nlp.retract(z, -e), minus, False)
         Rf[:, j] = (plus.r - minus.r) / (2 * eps)
         Cf[:, j] = (plus.c - minus.c) / (2 * eps)
-    assert np.abs(R - Rf).max() <= 1e-6 * max(1.0, np.abs(Rf).max())
+    tol = 1e-6 * max(1.0, np.abs(Rf).max())
+    # the between-knot clearance rows carry their end knot's part only (whole_body_costs)
+    mid = np.arange(s.n_res)[nlp.r_swing_mid[0]].reshape(K - 1, 4)
+    end = np.zeros((K - 1, s.n_step), bool)
+    for j in range(1, K):
+        end[j - 1, np.r_[nlp.layout.DQ[j + 1], nlp.layout.DV[j + 1]]] = True
+    own = np.ones_like(R, bool)
+    own[mid.ravel()] = np.repeat(end, 4, axis=0)
+    assert np.abs(R - Rf)[own].max() <= tol
+    assert np.all(R[~own] == 0.0)
+    active = np.abs(Rf[mid.ravel()]).max(1) > 0
+    assert active.sum() >= 4                    # the test exercises the midpoint rows
     assert np.abs(C - Cf).max() <= 1e-6 * max(1.0, np.abs(Cf).max())
     solver = SqpSolver(nlp, SqpSettings(regularization=1e-8))
     P, q, A, l, u = solver.linearize(z)
-    assert np.allclose(P.toarray(), Rf.T @ Rf + 1e-8 * np.eye(s.n_step), atol=1e-6)
-    assert np.allclose(q, Rf.T @ vals.r, atol=1e-6)
+    assert np.allclose(P.toarray(), R.T @ R + 1e-8 * np.eye(s.n_step), atol=1e-6)
+    assert np.allclose(q, R.T @ vals.r, atol=1e-6)
     assert np.allclose(A.toarray(), Cf, atol=1e-6 * np.abs(Cf).max())
     assert np.allclose(l, vals.lo - vals.c) and np.allclose(u, vals.hi - vals.c)
 
@@ -260,6 +280,50 @@ def test_infeasible_qp_gives_a_status(cassie, functions, settings):
     assert tick.status == "solver_failed", tick.message
     assert tick.sqp is not None and tick.sqp.status is SqpStatus.QP_FAILED
     assert tick.plan is None and not tick.used_previous_plan
+
+
+def test_swing_clearance_between_knots_is_the_trapezoidal_midpoint(nlp_mid, cassie):
+    """The midpoint rows of intervals 1..K-1 from Pinocchio: toe and heel positions at both
+    knots and their world velocities (getFrameVelocity, LOCAL_WORLD_ALIGNED), combined as
+    the trapezoidal interpolation's midpoint, (p_k + p_k+1)/2 + h_k/8 (v_k - v_k+1), and
+    measured against flat ground with the clearance profile at the interval's middle."""
+    nlp = nlp_mid
+    rng = np.random.default_rng(3)
+    standing_start(nlp, t=0.3)
+    z = nlp.reference_guess()
+    K, s = nlp.K, nlp.structure
+    Q = z[nlp.zs[0]].reshape(K + 1, cassie.nq)
+    V = z[nlp.zs[1]].reshape(K + 1, cassie.nv)
+    V += 0.3 * rng.standard_normal(V.shape)
+    vals = NlpValues.allocate(s)
+    nlp.evaluate(z, vals, True)
+    model, data = cassie.model, cassie.model.createData()
+
+    def points(k):
+        pin.forwardKinematics(model, data, Q[k], V[k])
+        pin.updateFramePlacements(model, data)
+        vel = [pin.getFrameVelocity(model, data, f, pin.LOCAL_WORLD_ALIGNED).linear
+               for f in cassie.contact_frame_ids]
+        return cassie.contact_positions(Q[k]).reshape(4, 3), np.array(vel)
+
+    w, sett = nlp.settings.weights.swing_midpoint, nlp.settings
+    frac = nlp.gait.swing_fraction((nlp.times[1:-1] + nlp.times[2:]) / 2)
+    got = vals.r[nlp.r_swing_mid[0]].reshape(K - 1, 4)
+    swinging = 0
+    for j in range(1, K):
+        (p0, v0), (p1, v1) = points(j), points(j + 1)
+        h = nlp.h[j]
+        mid = (p0 + p1) / 2 + h / 8 * (v0 - v1)
+        for i in range(4):
+            fr = frac[j - 1, i // 2]
+            if np.isnan(fr):
+                want = 0.0
+            else:
+                swinging += 1
+                weight = np.sqrt(2 * h * sett.swing_decay ** (j + 0.5) * w)
+                want = weight * max(0.0, sett.swing_height * np.sin(np.pi * fr) - mid[i, 2])
+            assert got[j - 1, i] == pytest.approx(want, rel=1e-7, abs=1e-10), (j, i)
+    assert swinging >= 8 and np.count_nonzero(got) >= 4
 
 
 def test_swing_foot_keeps_its_lateral_gap_from_the_stance_foot(nlp, cassie):

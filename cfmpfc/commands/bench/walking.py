@@ -67,14 +67,22 @@ TABLE_FIELDS = STONE_FIELDS + (BUDGET, TRUST)  # what the table groups by (BUDGE
 
 
 def trial_spec(terrain: str, seed: int | None = None, seconds: float | None = None,
-               controller: str = "mpfc", timing: str = "ideal", start_dx: float = 0.0) -> dict:
+               controller: str = "mpfc", timing: str = "ideal", start_dx: float = 0.0,
+               swing_midpoint: float = 0.0) -> dict:
     """A run as a plain dict: everything its outcome depends on (``start_dx``, the start
-    pose's x shift of a robustness trial, only when nonzero: older results keep their key)."""
+    pose's x shift of a robustness trial, and ``swing_midpoint``, CF-MPFC's between-knot
+    clearance weight, only when nonzero: older results keep their key)."""
     spec = {"terrain": terrain, "seed": None if seed is None else int(seed),
             "seconds": None if seconds is None else float(seconds),
             "controller": controller, "timing": timing}
     if start_dx:
         spec["start_dx"] = round(float(start_dx), 9)
+    if swing_midpoint:
+        if controller != "cfmpfc":
+            raise ValueError(f"swing_midpoint: a CF-MPFC weight, got controller {controller!r}")
+        if not (math.isfinite(swing_midpoint) and swing_midpoint > 0):
+            raise ValueError(f"swing_midpoint: expected a weight >= 0, got {swing_midpoint!r}")
+        spec["swing_midpoint"] = float(swing_midpoint)
     return spec
 
 
@@ -127,7 +135,10 @@ def run_trial(spec: dict) -> dict:
     elif spec["controller"] == "cfmpfc":
         from cfmpfc.commands.sim import cfmpfc as cf
         scene = cf.cfmpfc_scene(spec["terrain"], spec["seed"] or 0, None, spec["seconds"])
-        record, loop, _ = cf.run_cfmpfc(scene, spec["timing"], start_offset=offset)
+        from cfmpfc.control.cfmpfc_walker import CfmpfcWalkerSettings
+        walker = CfmpfcWalkerSettings(swing_midpoint=spec.get("swing_midpoint", 0.0))
+        record, loop, _ = cf.run_cfmpfc(scene, spec["timing"], start_offset=offset,
+                                        walker_settings=walker)
         out = cf.result_json(scene, record, loop, spec["timing"])
     else:
         scene = build_scene(spec["terrain"], spec["seed"] or 0, None, spec["seconds"])
@@ -139,7 +150,7 @@ def run_trial(spec: dict) -> dict:
 
 def specs_for(trials: int, seed: int, seconds: float | None, controller: str,
               timing: str, starts: int = 1, start_step: float = 0.001,
-              scenes=None) -> list[dict]:
+              scenes=None, swing_midpoint: float = 0.0) -> list[dict]:
     """Every scene (or those of ``scenes``), then ``trials`` stone fields; each from
     ``starts`` start poses, shifted by 0, ``start_step``, 2 ``start_step``, ... in x (a walk
     is a chaotic system: one start is one sample of its outcome)."""
@@ -150,7 +161,7 @@ def specs_for(trials: int, seed: int, seconds: float | None, controller: str,
         raise ValueError(f"--scenes: expected some of {', '.join(own)} for {controller}, got "
                          f"{', '.join(scenes)}")
     runs = [(name, None) for name in scenes] + [("stones", seed + k) for k in range(trials)]
-    return [trial_spec(name, sd, seconds, controller, timing, k * start_step)
+    return [trial_spec(name, sd, seconds, controller, timing, k * start_step, swing_midpoint)
             for k in range(starts) for name, sd in runs]
 
 
@@ -182,6 +193,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenes", nargs="*", default=None, metavar="SCENE",
                    help="the scenes to walk besides the stone fields (default: all of the "
                         "controller's; none with an empty list)")
+    p.add_argument("--swing-midpoint", type=float, default=0.0, metavar="W",
+                   help="--controller cfmpfc: the between-knot swing clearance weight, as in "
+                        "`sim cfmpfc --swing-midpoint` (0: off, the default)")
     add_sweep_arguments(p, "out/sweeps/walking.jsonl")
     p.add_argument("--json", default=None, metavar="PATH", help="write the runs as JSON")
     g = p.add_argument_group("--sweep stones (success rates; --trials fields per combination)")
@@ -216,7 +230,7 @@ def main(args: argparse.Namespace) -> int:
         return 2
     try:
         specs = specs_for(args.trials, args.seed, args.seconds, args.controller, args.timing,
-                          args.starts, args.start_step, args.scenes)
+                          args.starts, args.start_step, args.scenes, args.swing_midpoint)
     except ValueError as exc:
         print(f"cfmpfc bench walking: {exc}")
         return 2

@@ -105,12 +105,13 @@ int main(int argc, char** argv) {{
 """
 
 
-def _problem():
-    """The default CF-MPFC NLP on flat ground with CasADi-VM functions (no compiler)."""
+def _problem(swing_midpoint: float = 0.0):
+    """The default CF-MPFC NLP on flat ground with CasADi-VM functions (no compiler);
+    ``swing_midpoint``: its between-knot clearance weight (CostWeights.swing_midpoint)."""
     from cfmpfc.models.cassie import load_cassie
     from cfmpfc.terrain import terrain as T
-    from cfmpfc.transcription.cascaded import CascadedNlp, CascadedSettings
-    base = CascadedSettings()
+    from cfmpfc.transcription.cascaded import CascadedNlp, with_swing_midpoint
+    base = with_swing_midpoint(None, swing_midpoint)
     vm = dataclasses.replace(base.whole_body, codegen=CodegenSettings(backend="casadi"))
     cassie = load_cassie()
     return CascadedNlp(cassie, T.flat(), dataclasses.replace(base, whole_body=vm)), cassie
@@ -234,9 +235,11 @@ def stable_number(x: float) -> str:
     return "0" if s == "-0" else s
 
 
-def export(out_dir, name: str = NAME, solver: bool = False) -> list[pathlib.Path]:
-    """Write the package; ``solver`` adds the C solver (module docstring)."""
-    nlp, cassie = _problem()
+def export(out_dir, name: str = NAME, solver: bool = False,
+           swing_midpoint: float = 0.0) -> list[pathlib.Path]:
+    """Write the package; ``solver`` adds the C solver (module docstring); ``swing_midpoint``
+    as `sim cfmpfc --swing-midpoint` (the committed package: 0, the thesis cost)."""
+    nlp, cassie = _problem(swing_midpoint)
     calls = record_linearisation(nlp, cassie)
     funcs = package_functions(nlp)
     out = pathlib.Path(out_dir)
@@ -299,10 +302,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--solver", action="store_true",
                         help="also write the C solver of the whole real-time iteration "
                              "(cfm_solver.h, embedded OSQP, example over recorded ticks)")
+    parser.add_argument("--swing-midpoint", type=float, default=0.0, metavar="W",
+                        help="the problem's between-knot swing clearance weight, as `sim cfmpfc "
+                             "--swing-midpoint W` (0, the thesis cost, by default)")
 
 
 def main(args: argparse.Namespace) -> int:
-    written = export(args.out, args.name, solver=args.solver)
+    if not (np.isfinite(args.swing_midpoint) and args.swing_midpoint >= 0):
+        print(f"cfmpfc codegen cfmpfc: --swing-midpoint must be >= 0, got {args.swing_midpoint}")
+        return 2
+    written = export(args.out, args.name, solver=args.solver, swing_midpoint=args.swing_midpoint)
     for path in written:
         if path.parent.name != "osqp":
             print(f"wrote {path} ({path.stat().st_size / 1e3:.0f} kB)")

@@ -23,7 +23,7 @@ JSON (--json PATH): the fields of `sim mpfc` ({"terrain", "seed", "success", "re
 "real_time_factor", "osc_us", "mpfc_ms"}; here "osc_us" is the PD + feedforward cycle and
 "mpfc_ms" the CF-MPFC tick) plus "timing", "solve_ms": {"mean", "p99", "max"},
 "planner_hz", "touchdown_error_m": {"mean", "max"}, "min_clearance_m", "max_step_m",
-"iterations" (SQP iterations per tick).
+"iterations" (SQP iterations per tick), "swing_midpoint" (the between-knot clearance weight).
 """
 from __future__ import annotations
 
@@ -59,7 +59,7 @@ def make_walker(terrain, plant, timing: str = "ideal", planner_hz: float | None 
     planner's problem is built for it; footholds and the clearance query still come from
     the measurement) tracking on ``plant`` (the simulated robot's model); ``timing`` and
     ``planner_hz`` replace the ``walker`` settings' own, and so does ``iterations`` unless
-    it is None."""
+    it is None. The walker's ``swing_midpoint`` goes into the planner's cost weights."""
     import dataclasses
 
     from cfmpfc.control.cfmpfc import CfMpfc
@@ -67,10 +67,13 @@ def make_walker(terrain, plant, timing: str = "ideal", planner_hz: float | None 
     from cfmpfc.models.cassie import load_cassie
     from cfmpfc.transcription.cascaded import CascadedNlp
     from cfmpfc.control.cfmpfc import CfmpfcSettings
+    from cfmpfc.transcription.cascaded import with_swing_midpoint
     model = plant if plant.nq == 19 else load_cassie()
+    s = walker or CfmpfcWalkerSettings()
+    if s.swing_midpoint:
+        cascaded = with_swing_midpoint(cascaded, s.swing_midpoint)
     nlp = CascadedNlp(model, terrain, cascaded)
     planner_settings = planner_settings or CfmpfcSettings(backend=backend)
-    s = walker or CfmpfcWalkerSettings()
     s = dataclasses.replace(s, timing=timing, planner_hz=planner_hz,
                             iterations=s.iterations if iterations is None else iterations)
     return CfmpfcWalker(CfMpfc(nlp, planner_settings), plant, s)
@@ -257,6 +260,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="commanded velocity (default 0.5 0; flat: a changing schedule)")
     p.add_argument("--iterations", type=int, default=1, metavar="N",
                    help="real-time SQP iterations per planner tick (1; at most 20)")
+    p.add_argument("--swing-midpoint", type=float, default=0.0, metavar="W",
+                   help="weight of the swing clearance between knots (CostWeights."
+                        "swing_midpoint, not in the thesis; 0: off, the default; 4000 = Q_psi). "
+                        "Its Jacobian is the later knot's part only: for real-time iterations, "
+                        "not for solves to tolerance")
     p.add_argument("--springs", action="store_true", help="simulate the leaf springs")
     p.add_argument("--lateral-gain", type=float, default=None, metavar="G",
                    help=f"the operator's lateral velocity per metre off the course's line "
@@ -299,6 +307,8 @@ def main(args: argparse.Namespace) -> int:
             scene = dataclasses.replace(scene, lateral_gain=args.lateral_gain)
         if not 1 <= args.iterations <= 20:
             raise ValueError(f"--iterations: expected 1 to 20, got {args.iterations}")
+        if not (np.isfinite(args.swing_midpoint) and args.swing_midpoint >= 0):
+            raise ValueError(f"--swing-midpoint: expected a weight >= 0, got {args.swing_midpoint}")
     except ValueError as exc:
         print(f"cfmpfc sim cfmpfc: {exc}")
         return 2
@@ -308,7 +318,8 @@ def main(args: argparse.Namespace) -> int:
           f"{scene.duration:.1f} s at most; CF-MPFC ({args.backend}) at {rate}, "
           f"{args.iterations} SQP iteration{'s' if args.iterations > 1 else ''} per tick, "
           f"timing {args.timing}, "
-          f"{'spring' if args.springs else 'fixed-spring'} plant; operator lateral hold "
+          + (f"between-knot clearance {args.swing_midpoint:g}, " if args.swing_midpoint else "")
+          + f"{'spring' if args.springs else 'fixed-spring'} plant; operator lateral hold "
           f"{scene.lateral_gain:g} 1/s")
     source = None
     if args.estimation and not args.springs:
@@ -324,11 +335,13 @@ def main(args: argparse.Namespace) -> int:
 
     from cfmpfc.control.cfmpfc_walker import CfmpfcWalkerSettings
     record, loop, _ = run_cfmpfc(scene, args.timing, hz, args.springs, progress,
-                                 walker_settings=CfmpfcWalkerSettings(iterations=args.iterations),
+                                 walker_settings=CfmpfcWalkerSettings(
+                                     iterations=args.iterations, swing_midpoint=args.swing_midpoint),
                                  backend=args.backend, source=source)
     close_bar()
     out = result_json(scene, record, loop, args.timing)
     out["iterations"] = args.iterations
+    out["swing_midpoint"] = args.swing_midpoint
     detail = record.meta.get("detail")
     print(f"result: {'SUCCESS' if out['success'] else 'FAILED'} ({out['reason']}"
           f"{': ' + detail if detail else ''})")

@@ -53,6 +53,7 @@ struct cfm_solver {
   double lin_ref[CFM_NLIN], lin_s[CFM_NLIN];
   double phi_des[4 * CFM_K], s_swing[4 * CFM_K], foot_target[4 * CFM_K], s_foot[4 * CFM_K];
   double s_sep[2 * CFM_K], sep[2 * CFM_K];  /* lateral separation weight, active weight */
+  double phi_mid[4 * CFM_K], s_mid[4 * CFM_K];  /* clearance between knots: target, weight */
   double fric_slope[4 * CFM_K], fric_C[9 * 4 * CFM_K];
   double wb_lo[CFM_N_CON_WB], wb_hi[CFM_N_CON_WB];
   int stance_foot, step;
@@ -67,6 +68,7 @@ struct cfm_solver {
   double kin_val[CFM_K * CFM_KIN_ROWS], kin_jac[CFM_K * CFM_KIN_NNZ];
   double td_val[CFM_K * CFM_TD_ROWS], td_jac[CFM_K * CFM_TD_NNZ], st_val[4], st_jac[CFM_ST_NNZ];
   double phi[4 * CFM_K], grad[12 * CFM_K], sw[4 * CFM_K], Jp[CFM_K * 12 * CFM_NV];
+  double grad_m[12 * CFM_K], sm[4 * CFM_K], Jv[CFM_K * 24 * CFM_NV];  /* between knots */
   const double **arg; double **res; long long *iw; double *w;
   /* SQP (cfmpfc.sqp.sqp.SqpSolver) */
   cfm_values vals, trial;

@@ -145,6 +145,32 @@ def test_bench_walking_start_poses_are_specs_and_counted():
                                  {"terrain": "stones", "seed": 4, "starts": 1, "successes": 0}]
 
 
+def test_the_between_knot_clearance_reaches_the_planner_and_keeps_old_keys(tmp_path, capsys):
+    """--swing-midpoint W: a CF-MPFC spec field only when nonzero (older results keep their
+    keys), the walker's setting, then the planner's CostWeights; bad values named."""
+    from cfmpfc.commands.bench.walking import specs_for, trial_spec
+    from cfmpfc.commands.sim.cfmpfc import make_walker
+    from cfmpfc.control.cfmpfc_walker import CfmpfcWalkerSettings
+    from cfmpfc.models.cassie import load_cassie
+    from cfmpfc.terrain import terrain as T
+
+    plain = specs_for(0, 0, None, "cfmpfc", "ideal", scenes=["blocks"])
+    on = specs_for(0, 0, None, "cfmpfc", "ideal", scenes=["blocks"], swing_midpoint=4000.0)
+    assert "swing_midpoint" not in plain[0] and on[0] == {**plain[0], "swing_midpoint": 4000.0}
+    for bad in (dict(controller="mpfc", swing_midpoint=1.0), dict(swing_midpoint=-1.0)):
+        with pytest.raises(ValueError, match="swing_midpoint"):
+            trial_spec("blocks", **{"controller": "cfmpfc", **bad})
+    with pytest.raises(ValueError, match="swing_midpoint"):
+        CfmpfcWalkerSettings(swing_midpoint=float("nan"))
+    cassie = load_cassie()
+    w = make_walker(T.flat(), cassie, walker=CfmpfcWalkerSettings(swing_midpoint=4000.0))
+    assert w.planner.nlp.wb.settings.weights.swing_midpoint == 4000.0
+    assert make_walker(T.flat(), cassie).planner.nlp.wb.settings.weights.swing_midpoint == 0.0
+    assert main(["sim", "cfmpfc", "--swing-midpoint", "-2", "--no-progress",
+                 "--out", str(tmp_path)]) == 2
+    assert "--swing-midpoint" in capsys.readouterr().out
+
+
 def test_bench_walking_bad_starts_fail_clearly(tmp_path, capsys):
     base = ["bench", "walking", "--results", str(tmp_path / "r.jsonl"), "--no-progress"]
     assert main(base + ["--starts", "0"]) == 2
