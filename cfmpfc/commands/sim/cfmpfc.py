@@ -309,6 +309,10 @@ def main(args: argparse.Namespace) -> int:
             raise ValueError(f"--iterations: expected 1 to 20, got {args.iterations}")
         if not (np.isfinite(args.swing_midpoint) and args.swing_midpoint >= 0):
             raise ValueError(f"--swing-midpoint: expected a weight >= 0, got {args.swing_midpoint}")
+        if args.swing_midpoint and args.backend == "c":
+            raise ValueError("--swing-midpoint with --backend c: the committed C package is "
+                             "generated without it (build one with `cfmpfc codegen cfmpfc "
+                             "--solver --swing-midpoint W` and pass it as CfmpfcSettings.c_library)")
     except ValueError as exc:
         print(f"cfmpfc sim cfmpfc: {exc}")
         return 2

@@ -169,6 +169,9 @@ def test_the_between_knot_clearance_reaches_the_planner_and_keeps_old_keys(tmp_p
     assert main(["sim", "cfmpfc", "--swing-midpoint", "-2", "--no-progress",
                  "--out", str(tmp_path)]) == 2
     assert "--swing-midpoint" in capsys.readouterr().out
+    assert main(["sim", "cfmpfc", "--swing-midpoint", "4000", "--backend", "c", "--no-progress",
+                 "--out", str(tmp_path)]) == 2
+    assert "committed C package" in capsys.readouterr().out
 
 
 def test_bench_walking_bad_starts_fail_clearly(tmp_path, capsys):
