@@ -15,7 +15,7 @@ from cfmpfc.sim.runner import FALL_REASONS, Faults, Push
 SIM_KEYS = {"terrain", "seed", "success", "reason", "sim_s", "distance_m", "mean_speed",
             "command", "footsteps", "footsteps_on_footholds", "real_time_factor", "osc_us",
             "mpfc_ms", "timing", "solve_ms", "planner_hz", "touchdown_error_m",
-            "min_clearance_m", "max_step_m", "iterations"}
+            "min_clearance_m", "max_step_m", "iterations", "swing_midpoint"}
 
 
 @pytest.mark.slow
@@ -28,7 +28,7 @@ def test_sim_cfmpfc_json_files_and_replay(tmp_path):
                  "ideal", "--iterations", "2", "--out", str(tmp_path), "--json", str(out),
                  "--no-progress"])
     data = json.loads(out.read_text())
-    assert set(data) == SIM_KEYS and data["iterations"] == 2
+    assert set(data) == SIM_KEYS and data["iterations"] == 2 and data["swing_midpoint"] == 0.0
     assert data["timing"] == "ideal" and data["terrain"] == "flat"
     assert code == 0 and data["success"] and data["reason"] == "duration"
     assert data["sim_s"] == pytest.approx(seconds) and data["footsteps"] >= 2
