@@ -159,6 +159,7 @@ class CostTerms:
         alpha = s.swing_decay ** (np.arange(1, K) + 0.5)
         self._s_mid = np.where(~np.isnan(frac)[:, [0, 0, 1, 1]],
                                np.sqrt(2 * h[1:, None] * alpha[:, None] * w.swing_midpoint), 0.0)
+        self._mid_on = bool(self._s_mid.any())
         # touchdown target: half a stride ahead of the pelvis path, at the nominal width
         td = contact[1:, [0, 2]] & ~contact[:-1, [0, 2]]                  # (K, 2) feet
         stride = np.array(s.velocity) * (s.gait.t_ss + s.gait.t_ds) / 2
@@ -183,12 +184,6 @@ class CostTerms:
         psi = self._phi_des.ravel() - phi
         sw = self._s_swing.ravel() * (psi > 0)
         r[self.r_swing[0]] = sw * psi
-        P, V = pos.reshape(K, 4, 3), kin_values.reshape(K, KIN_ROWS)[:, VEL0:].reshape(K, 4, 3)
-        h8 = self.h[1:, None, None] / 8
-        phi_m, grad_m = self.terrain.distance(((P[:-1] + P[1:]) / 2 + h8 * (V[:-1] - V[1:])).reshape(-1, 3))
-        psi_m = self._phi_mid.ravel() - phi_m
-        sm = self._s_mid.ravel() * (psi_m > 0)
-        r[self.r_swing_mid[0]] = sm * psi_m
         mid = pos.reshape(K, 2, 2, 3).mean(2)[..., :2].ravel()             # toe-heel midpoints
         rf = (self._s_foot * (mid - self._foot_target)).reshape(K, 2, 2)
         m = mid.reshape(K, 2, 2)
@@ -197,6 +192,7 @@ class CostTerms:
         rf[:, :, 1] = np.where(self._s_sep > 0, self._sep * hinge[:, None], rf[:, :, 1])
         r[self.r_foot[0]] = rf.ravel()
         if not derivatives:
+            self._midpoint_evaluate(pos, kin_values, kin_jac, None, out, False)
             return
         R[self.r_cost[1]] = cj
         R[self.r_lin[1]] = self._lin_s
@@ -204,18 +200,37 @@ class CostTerms:
         Jp[self._kin_pos_dst] = kin_jac[self._kin_pos_src]
         rows = -(sw[:, None] * np.einsum("pa,pav->pv", grad, Jp.reshape(K * 4, 3, nv)))
         R[self.r_swing[1]] = rows.ravel()[self._swing_gather]
-        Jv = np.zeros(K * 4 * 3 * 2 * nv)
-        Jv[self._kin_vel_dst] = kin_jac[self._kin_vel_src]
-        Jm = -h8[..., None] * Jv.reshape(K, 4, 3, 2 * nv)[1:]          # end knots 2..K
-        Jm[..., :nv] += Jp.reshape(K, 4, 3, nv)[1:] / 2
-        rows = -(sm[:, None] * np.einsum("pa,pav->pv", grad_m, Jm.reshape(-1, 3, 2 * nv)))
-        R[self.r_swing_mid[1]] = rows.ravel()[self._mid_gather]
+        self._midpoint_evaluate(pos, kin_values, kin_jac, Jp, out, True)
         Jm = Jp.reshape(K, 2, 2, 3, nv).mean(2)[:, :, :2]                   # (K, foot, xy, nv)
         Jf = self._s_foot.reshape(K, 2, 2, 1) * Jm
         # d(hinge) = -(J_left,y - J_right,y)
         Jsep = -self._sep[..., None] * (Jm[:, 0, 1] - Jm[:, 1, 1])[:, None, :]
         Jf[:, :, 1] = np.where(self._s_sep[..., None] > 0, Jsep, Jf[:, :, 1])
         R[self.r_foot[1]] = Jf.reshape(K * 4, nv).ravel()[self._foot_gather]
+
+    def _midpoint_evaluate(self, pos, kin_values, kin_jac, Jp, out, derivatives: bool) -> None:
+        """The between-knot clearance rows; zero, and nothing computed, while they weigh
+        nothing (the default, or no foot swinging in the horizon)."""
+        K, nv = self.K, self.nv
+        if not self._mid_on:
+            out.r[self.r_swing_mid[0]] = 0.0
+            if derivatives:
+                out.R[self.r_swing_mid[1]] = 0.0
+            return
+        P, V = pos.reshape(K, 4, 3), kin_values.reshape(K, KIN_ROWS)[:, VEL0:].reshape(K, 4, 3)
+        h8 = self.h[1:, None, None] / 8
+        phi_m, grad_m = self.terrain.distance(((P[:-1] + P[1:]) / 2 + h8 * (V[:-1] - V[1:])).reshape(-1, 3))
+        psi_m = self._phi_mid.ravel() - phi_m
+        sm = self._s_mid.ravel() * (psi_m > 0)
+        out.r[self.r_swing_mid[0]] = sm * psi_m
+        if not derivatives:
+            return
+        Jv = np.zeros(K * 4 * 3 * 2 * nv)
+        Jv[self._kin_vel_dst] = kin_jac[self._kin_vel_src]
+        Jm = -h8[..., None] * Jv.reshape(K, 4, 3, 2 * nv)[1:]          # end knots 2..K
+        Jm[..., :nv] += Jp.reshape(K, 4, 3, nv)[1:] / 2
+        rows = -(sm[:, None] * np.einsum("pa,pav->pv", grad_m, Jm.reshape(-1, 3, 2 * nv)))
+        out.R[self.r_swing_mid[1]] = rows.ravel()[self._mid_gather]
 
 
 __all__ = ["CostTerms", "cost_expression"]
