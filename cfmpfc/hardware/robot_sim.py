@@ -14,7 +14,9 @@ the same numbers. Two clocks:
   step, so simulated time advances only as fast as the stack answers, and the stack sees
   what the in-process runner's controller sees (torques computed from the state they act
   on). No answer within ``answer_timeout`` seconds (wall) is the robot's link-loss safety:
-  the step runs with zero torque and the event is logged. Before the first state it waits
+  the step runs with zero torque and the event is logged. Simulated time stands still
+  while it waits, so this timeout only detects a dead stack; it is longer than the
+  dispatcher's watchdog, whose zero-torque answers are the stack's own. Before the first state it waits
   (up to ``startup_timeout``) for the dispatcher's first packet, so a stack that is still
   loading finds the robot where it was put.
 - ``realtime``: it steps on the wall clock at 2 kHz with the newest torque packet, as the
@@ -55,7 +57,10 @@ class RobotSimSettings:
     ground_truth_port: int | None = GROUND_TRUTH_PORT
     allow_remote: bool = False
     mode: str = "lockstep"
-    answer_timeout: float = 1.0             # lockstep: s (wall) to wait for an answer
+    answer_timeout: float = 5.0             # lockstep: s (wall) to wait for an answer: above
+                                            # the shipped dispatchers' 3 s watchdog, so the
+                                            # stack's own fault handling acts first (1 s
+                                            # fired once in CI on a loaded 2-core machine)
     startup_timeout: float = 120.0          # lockstep: s (wall) to wait for the controller
     link_loss_timeout: float = 0.01         # realtime: s (wall) without torques -> zero
     duration: float = 30.0                  # s of simulated time (the run is recorded)

@@ -121,7 +121,8 @@ def test_walk_through_processes_matches_the_in_process_runner(tmp_path):
     assert stride[0] == pytest.approx(stride[1], abs=0.01), stride   # the same walk
     assert run["footsteps_on_footholds"] == run["footsteps"]
     # every state packet answered by the stack, at the robot's and the controllers' rates
-    assert robot["no_answer"] == 0 and robot["latency_ms"]["count"] == robot["steps"]
+    assert robot["no_answer"] == 0 and robot["latency_ms"]["count"] == robot["steps"], \
+        robot.get("latency_ms")
     rates = {name: {ch: r["robot_hz"] for ch, r in st["outputs"].items() if r.get("robot_hz")}
              for name, st in stack.items()}
     assert rates["dispatcher"]["CASSIE_OUTPUT"] == pytest.approx(2000, rel=1e-3)
@@ -155,7 +156,7 @@ def test_stepping_stones_through_processes(tmp_path):
     a, b = (_distinct(x["touchdowns"]) for x in (run, ref))
     dxy = [float(np.linalg.norm(np.subtract(p["centre"], q["centre"])[:2])) for p, q in zip(a, b)]
     assert max(dxy[:4]) < FIRST_TOL, dxy
-    assert robot["no_answer"] == 0
+    assert robot["no_answer"] == 0, robot.get("latency_ms")   # every state answered
 
 
 def test_cfmpfc_stack_plans_and_tracks_over_udp():
