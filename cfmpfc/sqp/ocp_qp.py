@@ -278,6 +278,7 @@ class OcpMap:
     def _cost_maps(self, P):
         Pc = P.tocoo()                           # CSC data order
         src, dst = [], []
+        fold = []                                # (entry, stage k, pos in stage k, new index)
         for e, (i, j) in enumerate(zip(Pc.row.tolist(), Pc.col.tolist())):
             k = int(max(self.first[i], self.first[j]))
             while True:
@@ -286,7 +287,14 @@ class OcpMap:
                     break
                 k += 1
                 if k > self.N:
-                    raise ValueError(f"StageStructure: Hessian entry ({i}, {j}) spans stages")
+                    f = self._fold_of(i, j)
+                    if f is None:
+                        raise ValueError(f"StageStructure: Hessian entry ({i}, {j}) spans "
+                                         "stages that no transition joins")
+                    fold.append((e,) + f)
+                    break
+            if k > self.N:
+                continue
             src.append(e)
             dst.append(self._dest(k, pi, pj))
             if pi != pj and not (pi >= self.nx[k]) ^ (pj >= self.nx[k]):
@@ -294,11 +302,47 @@ class OcpMap:
                 dst.append(self._dest(k, pj, pi))
         self.p_src, self.p_dst = np.array(src, np.int64), np.array(dst, np.int64)
         self.n_cost = int(self.oQ[-1] + self.oS[-1] + self.oR[-1])
+        self._fold_maps(fold)
         # linear term: q of states, r of inputs in one buffer [q | r]
         k = self.first
         p = self.first_pos
         isx = p < self.nx[k]
         self.g_dst = np.where(isx, self.ox[k] + p, self.ox[-1] + self.ou[k] + p - self.nx[k])
+
+    def _fold_of(self, i, j):
+        """A Hessian entry between a variable of stage k only and a new variable of
+        x_{k+1}: (k, the first one's position in stage k, the second's index among the
+        transition's new variables), else None."""
+        for a, b in ((i, j), (j, i)):
+            k = int(self.first[b]) - 1
+            if k < 0:
+                continue
+            t = self.trans[k]
+            hit = np.flatnonzero(t["new"] == b)
+            pa = self._pos(k, a)
+            if len(hit) and pa is not None:
+                return k, pa, int(hit[0])
+        return None
+
+    def _fold_maps(self, fold):
+        """Cross-stage Hessian entries P_ab (a in stage k, b new in x_{k+1}) are folded
+        into stage k through the transition b = T_b [x_k; u_k] + c_b: on the feasible set
+        P_ab z_a z_b = z_a T_b z_k + c_b P_ab z_a, the same objective, so the same
+        minimiser; `HpipmQp._recover` gives the transition multipliers the term back."""
+        self.fold = {}
+        for k in sorted({f[1] for f in fold}):
+            sel = [f for f in fold if f[1] == k]
+            nv, nx = int(self.nx[k] + self.nu[k]), int(self.nx[k])
+            ii, jj = np.meshgrid(np.arange(nv), np.arange(nv), indexing="ij")
+            keep = ~((ii < nx) & (jj >= nx))          # S[u, x] once: the (u, x) entries
+            dst = np.array([self._dest(k, a, b) for a, b in zip(ii[keep], jj[keep])], np.int64)
+            isx = np.arange(nv) < nx
+            qdst = np.where(isx, self.ox[k] + np.arange(nv),
+                            self.ox[-1] + self.ou[k] + np.arange(nv) - nx)
+            self.fold[k] = dict(src=np.array([f[0] for f in sel], np.int64),
+                                pos=np.array([f[2] for f in sel], np.int64),
+                                new=np.array([f[3] for f in sel], np.int64),
+                                keep=keep, dst=dst, qdst=qdst)
 
     def _pos(self, k, i):
         return self._stage_pos[k].get(i)
@@ -435,7 +479,7 @@ class HpipmQp:
         self._identity_rows()
         self._Pu, self._qu, self._Au = self.P.data.copy(), np.asarray(q, float).copy(), self.A.data.copy()
         self._l, self._u = np.asarray(l, float).copy(), np.asarray(u, float).copy()
-        self._M = {}
+        self._M, self._T = {}, {}
         self._pcol = np.repeat(np.arange(self.n), np.diff(self.P.indptr))
         self._pdiag = np.flatnonzero(self.P.indices == self._pcol)
         self._acol = np.repeat(np.arange(self.n), np.diff(self.A.indptr))
@@ -519,9 +563,7 @@ class HpipmQp:
         if self._dirty["P"] or self._dirty["A"]:
             self._scale()
         d, rs = self.d, self.rs
-        if self._dirty["P"]:
-            B["cost"][mp.p_dst] = self._Ps[mp.p_src]
-        B["qr"][mp.g_dst] = d * self._qu
+        cost_dirty = self._dirty["P"] or (mp.fold and self._dirty["A"])
         Ax = self._As
         l, u = self._l, self._u
         lo_open, hi_open = l <= -BIG, u >= BIG
@@ -581,6 +623,21 @@ class HpipmQp:
                 Ak[:, t["new_pos"]] = sol[i][:, :nxk].T
                 Bk[:, t["new_pos"]] = sol[i][:, nxk:nv].T
                 b[mp.ob[k] + t["new_pos"]] = sol[i][:, nv]
+                self._T[k] = sol[i]
+        if cost_dirty:
+            if mp.fold:
+                B["cost"][:] = 0.0
+            B["cost"][mp.p_dst] = self._Ps[mp.p_src]
+        B["qr"][:] = 0.0
+        B["qr"][mp.g_dst] = d * self._qu
+        for k, f in mp.fold.items():        # cross-stage entries through the transition
+            T = self._T[k]
+            F = np.zeros((len(T[0]) - 1, len(T)))
+            np.add.at(F, (f["pos"], f["new"]), self._Ps[f["src"]])
+            H = F @ T[:, :-1]
+            if cost_dirty:
+                np.add.at(B["cost"], f["dst"], (H + H.T)[f["keep"]])
+            B["qr"][f["qdst"]] += F @ T[:, -1]
         self._dirty.update(P=False, A=False, b=False)
 
     # -- solve ------------------------------------------------------------------------
@@ -699,7 +756,13 @@ class HpipmQp:
         pi = B["pi"]
         for t in mp.trans:
             kk = t["k"]
-            y[t["rows"]] = -np.linalg.solve(self._M[kk].T, pi[mp.ob[kk] + t["new_pos"]])
+            rhs = pi[mp.ob[kk] + t["new_pos"]]
+            f = mp.fold.get(kk)
+            if f is not None:                # the folded entries' P_ab z_a, back on b
+                zk = np.r_[xs[mp.ox[kk]:mp.ox[kk + 1]], us[mp.ou[kk]:mp.ou[kk + 1]]]
+                rhs = rhs + np.bincount(f["new"], self._Ps[f["src"]] * zk[f["pos"]],
+                                        minlength=len(rhs))
+            y[t["rows"]] = -np.linalg.solve(self._M[kk].T, rhs)
         return x, y * self.rs
 
 

@@ -24,15 +24,12 @@ Gauss-Newton Hessian R'R is exact for them.
   clearance. The point is the midpoint of the trapezoidal interpolation of intervals
   1..K-1 (interval 0 starts at the measured state), mapped to first order:
   (p_k + p_k+1)/2 + h_k/8 (J_k v_k - J_k+1 v_k+1), from q(t) = q_k + t v_k + t^2/(2 h_k)
-  (v_k+1 - v_k). Its Jacobian is the end knot's part only (1/2 J_p - h_k/8 J_v at k+1), so
-  the row lies in one stage of the OCP form (`cfmpfc.sqp.ocp_qp`): the value is exact,
-  the step is steered through the later knot. A point extrapolated from the end knot
-  alone, p_k+1 - h_k/2 J v_k+1, is stage-local with an exact Jacobian, but the plan can
-  move it by its choice of v_k+1 (it equals the forward Euler point from knot k): with it
-  the closed loop fell at the 20 cm block from 12 of 12 starts. Since the Jacobian is
-  partial, a solve to tolerance stalls with it (|d| stays ~2e-3 and the line search gives
-  up), so it is off by default and meant for real-time iterations: `sim cfmpfc
-  --swing-midpoint 4000` (the blocks course: README, "CF-MPFC in closed loop").
+  (v_k+1 - v_k). Its Jacobian spans both knots, so the Hessian couples two stages of the
+  OCP form; `cfmpfc.sqp.ocp_qp` folds that block into stage k through the transition. A
+  point extrapolated from the end knot alone, p_k+1 - h_k/2 J v_k+1, is stage-local, but
+  the plan can move it by its choice of v_k+1 (it equals the forward Euler point from knot
+  k): with it the closed loop fell at the 20 cm block from 12 of 12 starts. While the
+  weight is 0 the rows have no columns at all (the thesis problem, unchanged).
 """
 from __future__ import annotations
 
@@ -86,14 +83,23 @@ class CostTerms:
         self.r_foot = res.add(4 * K, np.concatenate(rr), np.concatenate(rc))
         self._foot_gather = np.concatenate([(4 * j + 2 * f + a) * nv + foot_cols[f][a]
                                             for j in range(K) for f in range(2) for a in range(2)])
-        # between-knot clearance at knots 2..K: a point's position (dq) and velocity (dq, dv) columns
+        # between-knot clearance on interval j -> j+1 (j = 1..K-1): a point's position (dq)
+        # and velocity (dq, dv) columns at both knots; no columns while it weighs nothing,
+        # so the default problem keeps its knot-diagonal Hessian
         mid_cols = [np.union1d(self._pos_cols[i], kc[(kr >= VEL0 + 3 * i) & (kr < VEL0 + 3 + 3 * i)])
                     for i in range(4)]
-        rr = [np.full(len(mid_cols[i]), 4 * (j - 1) + i) for j in range(1, K) for i in range(4)]
-        rc = [np.r_[L.DQ[j + 1], L.DV[j + 1]][mid_cols[i]] for j in range(1, K) for i in range(4)]
-        self.r_swing_mid = res.add(4 * (K - 1), np.concatenate(rr), np.concatenate(rc))
-        self._mid_gather = np.concatenate([(4 * (j - 1) + i) * 2 * nv + mid_cols[i]
-                                           for j in range(1, K) for i in range(4)])
+        on = self.settings.weights.swing_midpoint > 0
+        ends = (0, 1) if on else ()
+        rr = [np.full(len(mid_cols[i]), 4 * (j - 1) + i) for j in range(1, K) for i in range(4)
+              for e in ends]
+        rc = [np.r_[L.DQ[j + e], L.DV[j + e]][mid_cols[i]] for j in range(1, K) for i in range(4)
+              for e in ends]
+        self.r_swing_mid = res.add(4 * (K - 1), np.concatenate(rr or [np.zeros(0, int)]),
+                                   np.concatenate(rc or [np.zeros(0, int)]))
+        # gather index: ((4 (j - 1) + point) * 2 + end) * 2 nv + column of [dq; dv]
+        self._mid_gather = np.concatenate([((4 * (j - 1) + i) * 2 + e) * 2 * nv + mid_cols[i]
+                                           for j in range(1, K) for i in range(4) for e in ends]
+                                          or [np.zeros(0, int)]).astype(np.int64)
         sel = kr >= VEL0
         self._kin_vel_src = (np.arange(kin.knots)[:, None] * len(kr) + np.flatnonzero(sel)[None]).ravel()
         self._kin_vel_dst = np.ravel_multi_index(
@@ -227,9 +233,10 @@ class CostTerms:
             return
         Jv = np.zeros(K * 4 * 3 * 2 * nv)
         Jv[self._kin_vel_dst] = kin_jac[self._kin_vel_src]
-        Jm = -h8[..., None] * Jv.reshape(K, 4, 3, 2 * nv)[1:]          # end knots 2..K
-        Jm[..., :nv] += Jp.reshape(K, 4, 3, nv)[1:] / 2
-        rows = -(sm[:, None] * np.einsum("pa,pav->pv", grad_m, Jm.reshape(-1, 3, 2 * nv)))
+        Jv, Jq = Jv.reshape(K, 4, 3, 2 * nv), Jp.reshape(K, 4, 3, nv)
+        Jm = np.stack([h8[..., None] * Jv[:-1], -h8[..., None] * Jv[1:]], 2)  # (K-1, 4, end, 3, 2nv)
+        Jm[..., :nv] += np.stack([Jq[:-1], Jq[1:]], 2) / 2
+        rows = -(sm[:, None, None] * np.einsum("pa,peav->pev", grad_m, Jm.reshape(-1, 2, 3, 2 * nv)))
         out.R[self.r_swing_mid[1]] = rows.ravel()[self._mid_gather]
 
 

@@ -5,7 +5,7 @@
 
 #include "cfmpfc_cassie.h"
 
-#define CFM_LAYOUT_HASH "a00ceef0543481a4060ce714"
+#define CFM_LAYOUT_HASH "b15b91bd1f584e87dc6e7270"
 #define CFM_VERSION 1
 #define CFM_K 16
 #define CFM_NT 3
@@ -19,10 +19,10 @@
 #define CFM_N_STEP 890
 #define CFM_N_RES 1136
 #define CFM_N_CON 1459
-#define CFM_NNZ_R 4486
+#define CFM_NNZ_R 3046
 #define CFM_NNZ_C 19253
-#define CFM_NNZ_P 8897
-#define CFM_N_GN 32842
+#define CFM_NNZ_P 3362
+#define CFM_N_GN 14842
 #define CFM_SLOTS 8
 #define CFM_M_ROWS 12
 #define CFM_N_MEMBER 36
@@ -127,22 +127,22 @@ extern const int cfm_r_alip[8];
 extern const int cfm_r_step[12];
 #define CFM_C_S2S_LEN 4
 extern const int cfm_c_s2s[4];
-#define CFM_RES_ROWS_LEN 4486
-extern const int cfm_res_rows[4486];
-#define CFM_RES_COLS_LEN 4486
-extern const int cfm_res_cols[4486];
-#define CFM_GN_E1_LEN 32842
-extern const int cfm_gn_e1[32842];
-#define CFM_GN_E2_LEN 32842
-extern const int cfm_gn_e2[32842];
-#define CFM_GN_TARGET_LEN 32842
-extern const int cfm_gn_target[32842];
+#define CFM_RES_ROWS_LEN 3046
+extern const int cfm_res_rows[3046];
+#define CFM_RES_COLS_LEN 3046
+extern const int cfm_res_cols[3046];
+#define CFM_GN_E1_LEN 14842
+extern const int cfm_gn_e1[14842];
+#define CFM_GN_E2_LEN 14842
+extern const int cfm_gn_e2[14842];
+#define CFM_GN_TARGET_LEN 14842
+extern const int cfm_gn_target[14842];
 #define CFM_GN_DIAG_LEN 890
 extern const int cfm_gn_diag[890];
 #define CFM_P_INDPTR_LEN 891
 extern const int cfm_P_indptr[891];
-#define CFM_P_INDICES_LEN 8897
-extern const int cfm_P_indices[8897];
+#define CFM_P_INDICES_LEN 3362
+extern const int cfm_P_indices[3362];
 #define CFM_A_INDPTR_LEN 891
 extern const int cfm_A_indptr[891];
 #define CFM_A_INDICES_LEN 19253
@@ -175,8 +175,8 @@ extern const int cfm_foot_gather[960];
 extern const int cfm_kin_vel_src[4032];
 #define CFM_KIN_VEL_DST_LEN 4032
 extern const int cfm_kin_vel_dst[4032];
-#define CFM_MID_GATHER_LEN 1440
-extern const int cfm_mid_gather[1440];
+#define CFM_MID_GATHER_LEN 1
+extern const int cfm_mid_gather[1];
 #define CFM_DUAL_SRC_LEN 1280
 extern const int cfm_dual_src[1280];
 #define CFM_FRIC_VALS_LEN 9

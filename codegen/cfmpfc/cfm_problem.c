@@ -395,12 +395,13 @@ int cfm_evaluate(cfm_solver *s, const double *z, cfm_values *out, int der) {
     }
     memset(s->Jv, 0, sizeof(s->Jv));
     for (int i = 0; i < CFM_KIN_VEL_SRC_LEN; ++i) s->Jv[cfm_kin_vel_dst[i]] = s->kin_jac[cfm_kin_vel_src[i]];
-    for (int i = 0; i < B(R_SWING_MID, 3); ++i) {   /* -sm grad'(J_p/2 - h/8 J_v) at the end knot */
-      int idx = cfm_mid_gather[i], p = idx / (2 * nv), col = idx % (2 * nv);   /* p = 4 (j - 1) + point */
-      const double *Jv = s->Jv + 6 * nv * (p + 4), *Jq = s->Jp + 3 * nv * (p + 4), *gr = s->grad_m + 3 * p;
-      double h8 = s->h[p / 4 + 1] / 8, acc = 0.0;
+    for (int i = 0; i < B(R_SWING_MID, 3); ++i) {   /* -sm grad'(J_p/2 +- h/8 J_v) at both knots */
+      int idx = cfm_mid_gather[i], p = idx / (4 * nv), e = (idx / (2 * nv)) % 2;  /* p = 4 (j - 1) + point */
+      int col = idx % (2 * nv), at = p + 4 * e;                                  /* e: 0 start, 1 end knot */
+      const double *Jv = s->Jv + 6 * nv * at, *Jq = s->Jp + 3 * nv * at, *gr = s->grad_m + 3 * p;
+      double h8 = (e ? -1.0 : 1.0) * s->h[p / 4 + 1] / 8, acc = 0.0;
       for (int a = 0; a < 3; ++a)
-        acc += gr[a] * ((col < nv ? Jq[a * nv + col] / 2 : 0.0) - h8 * Jv[a * 2 * nv + col]);
+        acc += gr[a] * ((col < nv ? Jq[a * nv + col] / 2 : 0.0) + h8 * Jv[a * 2 * nv + col]);
       R[B(R_SWING_MID, 2) + i] = -s->sm[p] * acc;
     }
     for (int i = 0; i < B(R_FOOT, 3); ++i) {

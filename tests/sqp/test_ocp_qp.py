@@ -16,17 +16,17 @@ def cassie():
     return load_cassie()
 
 
-@pytest.fixture(scope="module")
-def cascaded_qp(cassie):
+def rollout_qp(cassie, swing_midpoint=0.0):
     """The QP of a real tick: an OSQP RTI rollout over stepping stones, 3 ticks in."""
     from cfmpfc.control.cfmpfc import CfMpfc, plan_state_at
     from cfmpfc.commands.profile.cfmpfc import terrain_of
     from cfmpfc.transcription.cascaded import CascadedNlp
     import dataclasses
 
-    from cfmpfc.transcription.cascaded import CascadedSettings
+    from cfmpfc.transcription.cascaded import CascadedSettings, with_swing_midpoint
     terrain, x0 = terrain_of("stones", 1)
-    base = CascadedSettings()     # table D.1's stance width: the instance these tests were set on
+    # table D.1's stance width: the instance these tests were set on
+    base = with_swing_midpoint(CascadedSettings(), swing_midpoint)
     nlp = CascadedNlp(cassie, terrain, dataclasses.replace(
         base, whole_body=dataclasses.replace(base.whole_body, stance_width=0.2)))
     ctl = CfMpfc(nlp)
@@ -40,6 +40,18 @@ def cascaded_qp(cassie):
     nlp.restrict(None)
     solver = SqpSolver(nlp, SqpSettings())
     return nlp, solver, solver.linearize(ctl.solver.nlp.z)
+
+
+@pytest.fixture(scope="module")
+def cascaded_qp(cassie):
+    return rollout_qp(cassie)
+
+
+@pytest.fixture(scope="module")
+def cascaded_qp_mid(cassie):
+    """The same with the between-knot clearance on: its Hessian couples knots k and k+1,
+    which the OCP form folds into stage k through the transition."""
+    return rollout_qp(cassie, swing_midpoint=4000.0)
 
 
 def tight(P_up, q, A, l, u, backend="osqp"):
@@ -59,10 +71,12 @@ def relaxation_bound(hq, y, l, u):
     return hq.settings.hpipm_eq_width * float(np.abs(y[eq]).sum()) + 1e-7
 
 
-def test_ocp_form_is_the_sparse_qp(cascaded_qp):
+@pytest.mark.parametrize("instance", ["cascaded_qp", "cascaded_qp_mid"])
+def test_ocp_form_is_the_sparse_qp(instance, request):
     """OSQP's solution of the sparse QP satisfies the OCP transitions and has the same
-    cost in the OCP blocks (so the two are one problem, variable for variable)."""
-    nlp, solver, (P, q, A, l, u) = cascaded_qp
+    cost in the OCP blocks (so the two are one problem, variable for variable; with the
+    cross-stage Hessian folded through the transitions too)."""
+    nlp, solver, (P, q, A, l, u) = request.getfixturevalue(instance)
     st = nlp.stages
     hq = HpipmQp(st, solver.P, q, solver.A, l, u, SparseQpSettings.exact(column_scaling="none"))
     hq._pack()
@@ -91,6 +105,7 @@ def test_ocp_form_is_the_sparse_qp(cascaded_qp):
     # every variable sits in some stage, transitions are square: N stages of the design
     assert mp.N == nlp.K + 1 + nlp.S
     assert np.all(mp.nx[1:nlp.K + 1] == 36 + 3)
+    assert bool(mp.fold) == (instance == "cascaded_qp_mid")
 
 
 @pytest.mark.parametrize("seed", [None, 0, 1])
@@ -101,6 +116,19 @@ def test_hpipm_equals_osqp_and_proxsuite_on_random_instances(cascaded_qp, seed):
     1e-6 on the sparse QP itself (multipliers are not unique here: swing-foot friction
     rows are degenerate, so duals are compared through the residual)."""
     nlp, solver, (P, q, A, l, u) = cascaded_qp
+    check_hpipm_against_osqp(nlp, solver, P, q, A, l, u, seed)
+
+
+def test_hpipm_with_a_cross_stage_hessian_equals_osqp(cascaded_qp_mid):
+    """The between-knot clearance's Hessian couples stages; with it folded, HPIPM's
+    solution and multipliers (the transition rows' given their folded term back) still
+    meet 1e-6 residuals on the sparse QP and OSQP's optimum, on rows that are active."""
+    nlp, solver, (P, q, A, l, u) = cascaded_qp_mid
+    assert np.count_nonzero(solver.values.r[nlp.wb.r_swing_mid[0]]) >= 4
+    check_hpipm_against_osqp(nlp, solver, P, q, A, l, u, None)
+
+
+def check_hpipm_against_osqp(nlp, solver, P, q, A, l, u, seed):
     if seed is not None:
         rng = np.random.default_rng(seed)
         q = q + 0.05 * np.abs(q).max() * rng.standard_normal(len(q)) * (np.abs(q) > 0)
@@ -109,7 +137,7 @@ def test_hpipm_equals_osqp_and_proxsuite_on_random_instances(cascaded_qp, seed):
         l = np.where(ineq, l + 0.1 * rng.random(len(l)) * width, l)
     hq = HpipmQp(nlp.stages, solver.P, q, solver.A, l, u, SparseQpSettings.exact())
     r = hq.solve()
-    assert r.status.ok, hq.info
+    assert r.status.ok and hq.info["fallback"] is None, hq.info     # HPIPM's own answer
     prim, dual = qp_residuals(solver.P, q, solver.A, l, u, r.x, r.y)
     assert prim <= 1.01e-6 and dual <= 1e-6
     fh = objective(solver.P, q, r.x)

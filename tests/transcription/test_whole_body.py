@@ -109,8 +109,8 @@ def test_compiled_functions_equal_casadi(functions):
 
 def test_linearised_qp_equals_finite_differences(nlp_mid, cassie):
     """At a random iterate in single stance, R and C (hence the QP) match central
-    differences along every step direction (the between-knot clearance rows: along their
-    end knot's), and the QP is the Gauss-Newton one of R."""
+    differences along every step direction (the between-knot clearance rows too, along
+    both knots of their interval), and the QP is the Gauss-Newton one of R."""
     nlp = nlp_mid
     rng = np.random.default_rng(1)
     standing_start(nlp, t=0.3)
@@ -136,17 +136,20 @@ def test_linearised_qp_equals_finite_differences(nlp_mid, cassie):
         Rf[:, j] = (plus.r - minus.r) / (2 * eps)
         Cf[:, j] = (plus.c - minus.c) / (2 * eps)
     tol = 1e-6 * max(1.0, np.abs(Rf).max())
-    # the between-knot clearance rows carry their end knot's part only (whole_body_costs)
-    mid = np.arange(s.n_res)[nlp.r_swing_mid[0]].reshape(K - 1, 4)
-    end = np.zeros((K - 1, s.n_step), bool)
+    assert np.abs(R - Rf).max() <= tol
+    # the between-knot clearance rows are exercised, with both knots of their interval
+    mid = np.arange(s.n_res)[nlp.r_swing_mid[0]]
+    L = nlp.layout
     for j in range(1, K):
-        end[j - 1, np.r_[nlp.layout.DQ[j + 1], nlp.layout.DV[j + 1]]] = True
-    own = np.ones_like(R, bool)
-    own[mid.ravel()] = np.repeat(end, 4, axis=0)
-    assert np.abs(R - Rf)[own].max() <= tol
-    assert np.all(R[~own] == 0.0)
-    active = np.abs(Rf[mid.ravel()]).max(1) > 0
-    assert active.sum() >= 4                    # the test exercises the midpoint rows
+        rows = mid[4 * (j - 1):4 * j]
+        for knot in (j, j + 1):
+            cols = np.r_[L.DQ[knot], L.DV[knot]]
+            if np.abs(Rf[np.ix_(rows, cols)]).max() > 0:
+                assert np.abs(R[np.ix_(rows, cols)]).max() > 0
+    active = np.abs(Rf[mid]).max(1) > 0
+    assert active.sum() >= 4
+    assert any(np.abs(Rf[np.ix_(mid[4 * (j - 1):4 * j], np.r_[L.DQ[j], L.DV[j]])]).max() > 0
+               for j in range(1, K))            # ... including their start knot's columns
     assert np.abs(C - Cf).max() <= 1e-6 * max(1.0, np.abs(Cf).max())
     solver = SqpSolver(nlp, SqpSettings(regularization=1e-8))
     P, q, A, l, u = solver.linearize(z)
@@ -280,6 +283,27 @@ def test_infeasible_qp_gives_a_status(cassie, functions, settings):
     assert tick.status == "solver_failed", tick.message
     assert tick.sqp is not None and tick.sqp.status is SqpStatus.QP_FAILED
     assert tick.plan is None and not tick.used_previous_plan
+
+
+def test_solve_to_tolerance_converges_with_the_between_knot_clearance(nlp_mid):
+    """With the rows on (their Jacobian spans two knots, so HPIPM's OCP form folds the
+    cross-stage Hessian through the transition), a solve to tolerance converges on OSQP
+    and on HPIPM, to the same solution, while the rows are active."""
+    from cfmpfc.sqp.sqp import SqpStatus
+    nlp = nlp_mid
+    _, _, z = standing_start(nlp, t=0.3)
+    out = {}
+    for backend, qp in (("osqp", SparseQpSettings.accurate()), ("hpipm", SparseQpSettings.exact())):
+        res = SqpSolver(nlp, SqpSettings(max_iter=30, qp=qp)).solve(z.copy())
+        assert res.status is SqpStatus.CONVERGED, (backend, res.status, res.message)
+        out[backend] = res
+    a, b = out["osqp"], out["hpipm"]
+    print(f"cost {a.cost:.8g} / {b.cost:.8g}, max |dz| {np.abs(a.z - b.z).max():.2e}")
+    assert b.cost == pytest.approx(a.cost, rel=1e-4)     # both stop at tol_step / tol_cost
+    assert np.abs(a.z - b.z).max() < 1e-2 * max(1.0, np.abs(a.z).max())
+    vals = NlpValues.allocate(nlp.structure)
+    nlp.evaluate(b.z, vals, False)
+    assert np.count_nonzero(vals.r[nlp.r_swing_mid[0]]) >= 2
 
 
 def test_swing_clearance_between_knots_is_the_trapezoidal_midpoint(nlp_mid, cassie):

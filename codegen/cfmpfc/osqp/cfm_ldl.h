@@ -6,7 +6,7 @@
 
 /* rows of the KKT system (n + m of the QP) and nonzeros of L below the diagonal */
 #define CFM_LDL_N 2349
-#define CFM_LDL_NNZ 49346
+#define CFM_LDL_NNZ 49606
 
 /* qdldl.c calls these at the start and at the end of QDLDL_factor. */
 void cfm_ldl_forget(void);
