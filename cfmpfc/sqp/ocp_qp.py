@@ -23,11 +23,16 @@ Nothing is transformed but the transitions:
   cold start of CF-MPFC (13-20 iterations, HPIPM's "robust" mode);
 - variables are scaled by 1/sqrt(P_ii) (Jacobi, as `FixedPatternQp`) and general rows
   to unit infinity norm before the mapping; x and y are unscaled on the way out;
-- each entry of P and q goes to the first stage holding its variables (Q_k, S_k, R_k).
+- each entry of P and q goes to the first stage holding its variables (Q_k, S_k, R_k);
+  an entry between a variable of stage k only and a new variable b of x_{k+1} (a cost
+  whose Jacobian spans two knots) is folded into stage k through the transition
+  b = T_b [x_k; u_k] + c_b, which holds on the feasible set: P_ab z_a z_b becomes
+  z_a T_b z_k + c_b P_ab z_a, the same objective there, so the same minimiser.
 
 The OCP QP is the sparse QP with copies of the carried variables, tied by equalities:
 the same minimisers, and multipliers that map back exactly (boxes: (lam_ub - lam_lb)/a,
-general rows: lam_ug - lam_lg, transition rows: y_E = -M^{-T} pi_new). `qp_residuals`
+general rows: lam_ug - lam_lg, transition rows: y_E = -M^{-T} (pi_new + the folded
+entries' P_ab z_a)). `qp_residuals`
 measures a solution on the sparse QP itself; the tests compare with OSQP and ProxSuite.
 
 A solve counts as solved only when those residuals are within ``max(eps_abs,
