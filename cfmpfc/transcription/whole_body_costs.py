@@ -29,7 +29,9 @@ Gauss-Newton Hessian R'R is exact for them.
   point extrapolated from the end knot alone, p_k+1 - h_k/2 J v_k+1, is stage-local, but
   the plan can move it by its choice of v_k+1 (it equals the forward Euler point from knot
   k): with it the closed loop fell at the 20 cm block from 12 of 12 starts. While the
-  weight is 0 the rows have no columns at all (the thesis problem, unchanged).
+  weight is 0 (the default) the rows have no columns at all: the thesis problem,
+  unchanged. Off by default because it helps the blocks course past its 30 cm step up
+  but made the beam fall (README, "CF-MPFC in closed loop").
 """
 from __future__ import annotations
 

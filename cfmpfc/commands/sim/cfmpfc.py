@@ -262,9 +262,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="real-time SQP iterations per planner tick (1; at most 20)")
     p.add_argument("--swing-midpoint", type=float, default=0.0, metavar="W",
                    help="weight of the swing clearance between knots (CostWeights."
-                        "swing_midpoint, not in the thesis; 0: off, the default; 4000 = Q_psi). "
-                        "Its Jacobian is the later knot's part only: for real-time iterations, "
-                        "not for solves to tolerance")
+                        "swing_midpoint, not in the thesis; 0: off, the default; 4000 = Q_psi)")
     p.add_argument("--springs", action="store_true", help="simulate the leaf springs")
     p.add_argument("--lateral-gain", type=float, default=None, metavar="G",
                    help=f"the operator's lateral velocity per metre off the course's line "
