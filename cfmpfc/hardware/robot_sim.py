@@ -16,9 +16,9 @@ the same numbers. Two clocks:
   on). No answer within ``answer_timeout`` seconds (wall) is the robot's link-loss safety:
   the step runs with zero torque and the event is logged. Simulated time stands still
   while it waits, so this timeout only detects a dead stack; it is longer than the
-  dispatcher's watchdog, whose zero-torque answers are the stack's own. Before the first state it waits
-  (up to ``startup_timeout``) for the dispatcher's first packet, so a stack that is still
-  loading finds the robot where it was put.
+  dispatcher's watchdog, whose zero-torque answers are the stack's own. Before the first
+  state it waits (up to ``startup_timeout``) for the dispatcher's first packet, so a stack
+  that is still loading finds the robot where it was put.
 - ``realtime``: it steps on the wall clock at 2 kHz with the newest torque packet, as the
   robot does; with no packet for ``link_loss_timeout`` it applies zero torque.
 

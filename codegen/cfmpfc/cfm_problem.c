@@ -357,18 +357,22 @@ int cfm_evaluate(cfm_solver *s, const double *z, cfm_values *out, int der) {
     s->sw[p] = s->s_swing[p] * (psi > 0 ? 1.0 : 0.0);
     r[B(R_SWING, 0) + p] = s->sw[p] * psi;
   }
-  /* midpoints of intervals 1..K-1: (p_k + p_k+1)/2 + h_k/8 (J_k v_k - J_k+1 v_k+1); kin index j = knot j + 1 */
-  double midp[12 * CFM_K], phi_m[4 * CFM_K];
-  for (int j = 1; j < K; ++j)
-    for (int i = 0; i < 12; ++i)
-      midp[12 * (j - 1) + i] = (pos[12 * (j - 1) + i] + pos[12 * j + i]) / 2 + s->h[j] / 8 *
-          (s->kin_val[CFM_KIN_ROWS * (j - 1) + CFM_VEL0 + i] - s->kin_val[CFM_KIN_ROWS * j + CFM_VEL0 + i]);
-  cfm_distance(s, midp, 4 * (K - 1), phi_m, s->grad_m);
-  for (int p = 0; p < 4 * (K - 1); ++p) {
-    double psi = s->phi_mid[p] - phi_m[p];
-    s->sm[p] = s->s_mid[p] * (psi > 0 ? 1.0 : 0.0);
-    r[B(R_SWING_MID, 0) + p] = s->sm[p] * psi;
-  }
+  /* midpoints of intervals 1..K-1: (p_k + p_k+1)/2 + h_k/8 (J_k v_k - J_k+1 v_k+1); kin index j = knot j + 1;
+   * nothing to compute while they weigh nothing (then the rows have no Jacobian entries either) */
+  if (CFM_W_SWING_MIDPOINT > 0) {
+    double midp[12 * CFM_K], phi_m[4 * CFM_K];
+    for (int j = 1; j < K; ++j)
+      for (int i = 0; i < 12; ++i)
+        midp[12 * (j - 1) + i] = (pos[12 * (j - 1) + i] + pos[12 * j + i]) / 2 + s->h[j] / 8 *
+            (s->kin_val[CFM_KIN_ROWS * (j - 1) + CFM_VEL0 + i] - s->kin_val[CFM_KIN_ROWS * j + CFM_VEL0 + i]);
+    cfm_distance(s, midp, 4 * (K - 1), phi_m, s->grad_m);
+    for (int p = 0; p < 4 * (K - 1); ++p) {
+      double psi = s->phi_mid[p] - phi_m[p];
+      s->sm[p] = s->s_mid[p] * (psi > 0 ? 1.0 : 0.0);
+      r[B(R_SWING_MID, 0) + p] = s->sm[p] * psi;
+    }
+  } else
+    for (int p = 0; p < 4 * (K - 1); ++p) r[B(R_SWING_MID, 0) + p] = 0.0;
   for (int j = 0; j < K; ++j)
     for (int f = 0; f < 2; ++f)
       for (int a = 0; a < 2; ++a) {
@@ -393,8 +397,10 @@ int cfm_evaluate(cfm_solver *s, const double *z, cfm_values *out, int der) {
       const double *J = s->Jp + 3 * nv * p, *gr = s->grad + 3 * p;
       R[B(R_SWING, 2) + i] = -(s->sw[p] * (gr[0] * J[col] + gr[1] * J[nv + col] + gr[2] * J[2 * nv + col]));
     }
-    memset(s->Jv, 0, sizeof(s->Jv));
-    for (int i = 0; i < CFM_KIN_VEL_SRC_LEN; ++i) s->Jv[cfm_kin_vel_dst[i]] = s->kin_jac[cfm_kin_vel_src[i]];
+    if (CFM_W_SWING_MIDPOINT > 0) {
+      memset(s->Jv, 0, sizeof(s->Jv));
+      for (int i = 0; i < CFM_KIN_VEL_SRC_LEN; ++i) s->Jv[cfm_kin_vel_dst[i]] = s->kin_jac[cfm_kin_vel_src[i]];
+    }
     for (int i = 0; i < B(R_SWING_MID, 3); ++i) {   /* -sm grad'(J_p/2 +- h/8 J_v) at both knots */
       int idx = cfm_mid_gather[i], p = idx / (4 * nv), e = (idx / (2 * nv)) % 2;  /* p = 4 (j - 1) + point */
       int col = idx % (2 * nv), at = p + 4 * e;                                  /* e: 0 start, 1 end knot */

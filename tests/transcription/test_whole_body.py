@@ -298,7 +298,6 @@ def test_solve_to_tolerance_converges_with_the_between_knot_clearance(nlp_mid):
         assert res.status is SqpStatus.CONVERGED, (backend, res.status, res.message)
         out[backend] = res
     a, b = out["osqp"], out["hpipm"]
-    print(f"cost {a.cost:.8g} / {b.cost:.8g}, max |dz| {np.abs(a.z - b.z).max():.2e}")
     assert b.cost == pytest.approx(a.cost, rel=1e-4)     # both stop at tol_step / tol_cost
     assert np.abs(a.z - b.z).max() < 1e-2 * max(1.0, np.abs(a.z).max())
     vals = NlpValues.allocate(nlp.structure)
