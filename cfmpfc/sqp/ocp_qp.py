@@ -106,6 +106,37 @@ def hpipm_paths() -> tuple[pathlib.Path, pathlib.Path]:
     return root, root / "include"
 
 
+def blas_speed(n: int = 64, repeats: int = 400) -> dict:
+    """GFlop/s of an n x n matrix product in the BLASFEO that HPIPM links (casadi's
+    wheel) and in numpy's BLAS, on one thread: HPIPM's Riccati recursion is made of such
+    products, so their speed bounds its per-iteration time. The wheel's BLASFEO is built
+    for a generic target (reference C kernels; 5-6 GFlop/s against numpy's 22-37 at
+    n = 40-128 on this machine's AMD EPYC)."""
+    libdir, _ = hpipm_paths()
+    lib = ctypes.CDLL(str(libdir / "libblasfeo.so"))
+    A, B = (np.asfortranarray(np.random.default_rng(k).random((n, n))) for k in (0, 1))
+    C = np.zeros((n, n), order="F")
+    ch, it, db = ctypes.c_char, ctypes.c_int, ctypes.c_double
+    ptr = lambda a: a.ctypes.data_as(ctypes.c_void_p)  # noqa: E731
+    args = [ctypes.byref(x) for x in (ch(b"N"), ch(b"N"), it(n), it(n), it(n), db(1.0))]
+    args += [ptr(A), ctypes.byref(it(n)), ptr(B), ctypes.byref(it(n)), ctypes.byref(db(0.0)),
+             ptr(C), ctypes.byref(it(n))]
+    lib.blasfeo_blas_dgemm(*args)
+    if not np.allclose(C, A @ B):
+        raise RuntimeError("blas_speed: BLASFEO's product disagrees with numpy's")
+    out = {"n": n}
+    for name, run in (("blasfeo", lambda: lib.blasfeo_blas_dgemm(*args)),
+                      ("numpy", lambda: np.matmul(A, B, out=C))):
+        best = np.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            for _ in range(repeats):
+                run()
+            best = min(best, (time.perf_counter() - t0) / repeats)
+        out[f"{name}_gflops"] = 2.0 * n ** 3 / best / 1e9
+    return out
+
+
 class _Lib:
     """The compiled glue (loaded once per process)."""
 
@@ -694,7 +725,8 @@ class HpipmQp:
             if not max(res) <= self.residual_tol:
                 status = QpStatus.NUMERICAL_ERROR         # not finished to tolerance
         self.info = {"hpipm_status": code, "hpipm_status_name": STATUS_NAMES.get(code, str(code)),
-                     "hpipm_res": tuple(self._out.res), "pack": t1 - t0, "ipm": t2 - t1,
+                     "hpipm_res": tuple(self._out.res), "ipm_iterations": iters,
+                     "pack": t1 - t0, "ipm": t2 - t1,
                      "ipm_cpu": c2 - c1, "recover": time.perf_counter() - t2,
                      "eq_width": s.hpipm_eq_width, "residuals": res, "fallback": None}
         timings = {"setup": self._setup_s}
@@ -771,5 +803,5 @@ class HpipmQp:
         return x, y * self.rs
 
 
-__all__ = ["StageStructure", "HpipmQp", "OcpMap", "qp_residuals", "hpipm_paths", "MODES",
-           "STATUS_NAMES"]
+__all__ = ["StageStructure", "HpipmQp", "OcpMap", "qp_residuals", "hpipm_paths", "blas_speed",
+           "MODES", "STATUS_NAMES"]

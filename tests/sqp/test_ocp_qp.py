@@ -138,6 +138,7 @@ def check_hpipm_against_osqp(nlp, solver, P, q, A, l, u, seed):
     hq = HpipmQp(nlp.stages, solver.P, q, solver.A, l, u, SparseQpSettings.exact())
     r = hq.solve()
     assert r.status.ok and hq.info["fallback"] is None, hq.info     # HPIPM's own answer
+    assert hq.info["ipm_iterations"] == r.iterations >= 1          # the profile's breakdown
     prim, dual = qp_residuals(solver.P, q, solver.A, l, u, r.x, r.y)
     assert prim <= 1.01e-6 and dual <= 1e-6
     fh = objective(solver.P, q, r.x)

@@ -26,6 +26,7 @@ def test_a_stopped_interior_point_is_solved_by_the_fallback(cascaded_qp, fallbac
                  SparseQpSettings.exact(max_iter=1, hpipm_fallback=fallback))
     r = hq.solve()
     assert hq.info["hpipm_status_name"] == "max_iter"
+    assert hq.info["ipm_iterations"] == 1 and r.iterations > 1     # HPIPM's own, then the fallback's
     assert hq.info["fallback"] == fallback and r.solver == f"hpipm+{fallback}"
     assert r.status is QpStatus.SOLVED, hq.info
     assert (hq.fallbacks, hq.fallbacks_solved) == (1, 1) and "fallback" in r.timings

@@ -57,19 +57,24 @@ def profile_scene(name, cassie, ticks, warmup, seed, wb_functions=None, cf_funct
     ctl = CfMpfc(nlp, CfmpfcSettings(backend=backend, c_library=c_library))
     qp_rec = QpRecorder(ctl.solver)
     fallback = [0, 0]                     # QPs of the tick HPIPM handed to its fallback, solved
+    ipm = []                              # per HPIPM QP: (pack, ipm, recover, fallback) s, iterations
 
     def on_qp(Px, q, Ax, l, u, res):
         qp_rec(Px, q, Ax, l, u, res)
         if res.solver.startswith("hpipm+"):
             fallback[0] += 1
             fallback[1] += res.x is not None
+        info = getattr(ctl.solver.qp, "info", None) or {}
+        if "ipm" in info:
+            ipm.append((info["pack"], info["ipm"], info["recover"],
+                        res.timings.get("fallback", 0.0), info["ipm_iterations"]))
     ctl.solver.on_qp = on_qp
     q = cassie.nominal_configuration(stance_width=0.2, pelvis_height=0.95)
     q[0] += x0
     v = np.zeros(cassie.nv)
     rec = {k: [] for k in KEYS + ("polished", "correction_mm", "violation_mm", "primal",
                                   "dual", "qp_iterations", "sqp_violation", "fallback_qps",
-                                  "fallback_solved")}
+                                  "fallback_solved", "hpipm_qps")}
     statuses, seen, t, dt = [], [], 0.0, 0.05
     for i in range(warmup + ticks):
         if states is not None:
@@ -80,6 +85,7 @@ def profile_scene(name, cassie, ticks, warmup, seed, wb_functions=None, cf_funct
         tick = ctl.step(t, q, v, terrain.footholds)
         pr, du = qp_rec.take()
         fb, fallback[:] = tuple(fallback), (0, 0)
+        qps, ipm[:] = list(ipm), []
         statuses.append(tick.status)
         if i >= warmup and tick.sqp is not None:
             for k in KEYS:
@@ -95,12 +101,25 @@ def profile_scene(name, cassie, ticks, warmup, seed, wb_functions=None, cf_funct
             rec["sqp_violation"].append(tick.sqp.violation)
             rec["fallback_qps"].append(fb[0])
             rec["fallback_solved"].append(fb[1])
+            rec["hpipm_qps"].extend(qps)
         t += dt
         if states is None:
             if ctl.plan is None:
                 break
             q, v = plan_state_at(ctl.plan, cassie.model, t)
     return {k: np.asarray(v) for k, v in rec.items()}, statuses, ctl, seen
+
+
+def hpipm_breakdown(qp_runs) -> dict:
+    """Mean per HPIPM QP over every run: the packing into the OCP form, HPIPM's own call
+    (and its iterations), the recovery of x and y, and the fallback solver's time."""
+    qps = np.array([r for run in qp_runs for r in run], float).reshape(-1, 5)
+    if not len(qps):
+        return {"qps": 0}
+    m = qps.mean(0)
+    return {"qps": len(qps), "pack_ms": 1e3 * m[0], "ipm_ms": 1e3 * m[1], "recover_ms": 1e3 * m[2],
+            "fallback_ms": 1e3 * m[3], "ipm_iterations": m[4],
+            "ms_per_iteration": 1e3 * float(np.sum(qps[:, 1]) / max(np.sum(qps[:, 4]), 1))}
 
 
 def summary(x: np.ndarray) -> dict:
@@ -152,12 +171,13 @@ def main(args: argparse.Namespace) -> int:
     for name in scenes:
         states = None
         for backend in backends:
-            runs = []
+            runs, qp_runs = [], []
             for _ in range(max(1, args.repeats)):
                 rec, statuses, ctl, seen = profile_scene(name, cassie, args.ticks, args.warmup,
                                                          args.seed, wbf, cff, backend, states,
                                                          args.c_library)
                 wbf, cff = ctl.nlp.wb.fn, ctl.nlp.fn        # compiled once, shared by the scenes
+                qp_runs.append(rec.pop("hpipm_qps"))
                 runs.append({k: list(v) for k, v in rec.items()})
             states = states or seen
             rec = {k: np.asarray(v) for k, v in fastest_per_tick(runs).items()}
@@ -182,6 +202,8 @@ def main(args: argparse.Namespace) -> int:
             row["statuses"] = {s: statuses.count(s) for s in sorted(set(statuses))}
             row["fallback_qps"] = int(np.sum(rec["fallback_qps"]))
             row["fallback_solved"] = int(np.sum(rec["fallback_solved"]))
+            if backend == "hpipm":
+                row["hpipm_per_qp"] = hpipm_breakdown(qp_runs)
             payload["by_backend"][backend][name] = row
             payload["scenarios"].setdefault(name, row)
             payload["statuses"].setdefault(name, row["statuses"])
@@ -193,11 +215,23 @@ def main(args: argparse.Namespace) -> int:
             if backend == "hpipm":
                 resid += (f"; fallback solver on {row['fallback_qps']} QPs, "
                           f"{row['fallback_solved']} solved")
+                b = row["hpipm_per_qp"]
+                if b["qps"]:
+                    resid += (f"; per QP (mean of {b['qps']}, every run): pack {b['pack_ms']:.2f}, "
+                              f"interior point {b['ipm_ms']:.2f} ({b['ipm_iterations']:.1f} "
+                              f"iterations, {b['ms_per_iteration']:.2f} ms each), recover "
+                              f"{b['recover_ms']:.2f}, fallback {b['fallback_ms']:.2f} ms")
             print(f"{name:12s} {backend:7s} ticks ok {ok}/{len(statuses)}; QP iterations per tick "
                   f"mean {it['mean'] or 0:.1f}; {resid}; polish on {100 * np.mean(pol):.0f}%; footsteps outside "
                   f"their footholds after the polish by mean {vb['mean'] or 0:.3f}, max "
                   f"{vb['max'] or 0:.3f} mm; correction needed mean {cs['mean'] or 0:.3f}, max "
                   f"{cs['max'] or 0:.3f} mm; plan violation mean {row['sqp_violation']['mean'] or 0:.1e}")
     print("thesis (laptop, OSQP): setup 23, solve 115, line search 2, total 139 mean (217 max)")
+    if "hpipm" in backends:
+        from cfmpfc.sqp.ocp_qp import blas_speed
+        payload["blas_speed"] = b = blas_speed()
+        print(f"HPIPM's BLASFEO (casadi wheel): {b['blasfeo_gflops']:.1f} GFlop/s on a "
+              f"{b['n']} x {b['n']} product, numpy's BLAS {b['numpy_gflops']:.1f} GFlop/s "
+              "(one thread): the interior point's Riccati sweeps run on the former")
     write_json(args.json, payload)
     return 0
