@@ -74,7 +74,7 @@ class CfmpfcWalkerSettings:
     deflection_hz: float = 4.0
     foot_margin_x: float = 0.08             # erosion in x of a side facing a riser [m]
     foot_margin_open: float = 0.05          # ... of any other side (toe point on the edge)
-    roomy_margin: tuple = (0.14, 0.20)      # ... facing a riser ahead / behind, on a tread
+    roomy_margin: tuple = (0.19, 0.25)      # ... facing a riser ahead / behind, on a tread
     roomy_depth: float = 0.30               # ... that keeps this much depth under them
     roomy_back_per_rise: float = 1.0        # ... behind: at least this times the riser
     swing_margin: float = 0.03
@@ -131,6 +131,19 @@ class PlanInForce:
     status: str
 
 
+def planner_nlp(model, terrain, settings: CfmpfcWalkerSettings, cascaded=None):
+    """The planner's problem for ``terrain``: ``cascaded`` (None: the defaults) with the
+    walker's between-knot swing clearance (``settings.swing_midpoint``, not in the
+    thesis's cost 8.15; off by default). At 1000 with the roomy erosions it crossed the
+    blocks course from 7 of 12 starts 3 mm apart against 5 of 12 without it, but put one
+    beam touchdown 2.3 cm beside its eroded foothold (at 4000 a foot landed beside the
+    beam)."""
+    from cfmpfc.transcription.cascaded import CascadedNlp, with_swing_midpoint
+    if settings.swing_midpoint:
+        cascaded = with_swing_midpoint(cascaded, settings.swing_midpoint)
+    return CascadedNlp(model, terrain, cascaded)
+
+
 def foot_centre_footholds(footholds, riser: float, open_: float | None = None,
                           roomy=None, roomy_depth: float = 0.3, back_per_rise: float = 0.0):
     """The footholds eroded along x for the foot's centre (``walking.heading_footholds``
@@ -145,7 +158,9 @@ def foot_centre_footholds(footholds, riser: float, open_: float | None = None,
     block stood 3 cm from its face, and the swing toe met it; 12 cm met it too), below
     one the heel, 9 cm behind the centre, and the tarsus sloping up and back from it keep
     clear of the face (with 8 and 14 cm the stance tarsus met the 20 cm block's face after
-    the step down). Below a riser taller than ``roomy[1] / back_per_rise`` the back keeps
+    the step down). The defaults, 19 and 25 cm, crossed the blocks course from 5 of 12
+    starts 3 mm apart, where 14 and 20 cm crossed it from 1 (most falls: the swing toe
+    into the 30 cm block's face). Below a riser taller than ``roomy[1] / back_per_rise`` the back keeps
     ``back_per_rise`` times its height: the leg stepping down trails its tarsus up and back
     from the heel (with 20 cm the swing tarsus met the 30 cm block's edge as the foot
     dropped past it; 30 cm, the riser's height, crosses it). Footholds shorter than the
@@ -452,4 +467,4 @@ class CfmpfcWalker:
                          "feet": np.array(feet), "solve_s": cur.solve_s, "status": cur.status}}
 
 
-__all__ = ["CfmpfcWalker", "CfmpfcWalkerSettings", "PlanInForce", "set_walking_velocity"]
+__all__ = ["planner_nlp", "CfmpfcWalker", "CfmpfcWalkerSettings", "PlanInForce", "set_walking_velocity"]

@@ -59,20 +59,17 @@ def make_walker(terrain, plant, timing: str = "ideal", planner_hz: float | None 
     planner's problem is built for it; footholds and the clearance query still come from
     the measurement) tracking on ``plant`` (the simulated robot's model); ``timing`` and
     ``planner_hz`` replace the ``walker`` settings' own, and so does ``iterations`` unless
-    it is None. The walker's ``swing_midpoint`` goes into the planner's cost weights."""
+    it is None. The walker's ``swing_midpoint`` goes into the planner's cost weights
+    (`planner_nlp`)."""
     import dataclasses
 
     from cfmpfc.control.cfmpfc import CfMpfc
-    from cfmpfc.control.cfmpfc_walker import CfmpfcWalker, CfmpfcWalkerSettings
+    from cfmpfc.control.cfmpfc_walker import CfmpfcWalker, CfmpfcWalkerSettings, planner_nlp
     from cfmpfc.models.cassie import load_cassie
-    from cfmpfc.transcription.cascaded import CascadedNlp
     from cfmpfc.control.cfmpfc import CfmpfcSettings
-    from cfmpfc.transcription.cascaded import with_swing_midpoint
     model = plant if plant.nq == 19 else load_cassie()
     s = walker or CfmpfcWalkerSettings()
-    if s.swing_midpoint:
-        cascaded = with_swing_midpoint(cascaded, s.swing_midpoint)
-    nlp = CascadedNlp(model, terrain, cascaded)
+    nlp = planner_nlp(model, terrain, s, cascaded)
     planner_settings = planner_settings or CfmpfcSettings(backend=backend)
     s = dataclasses.replace(s, timing=timing, planner_hz=planner_hz,
                             iterations=s.iterations if iterations is None else iterations)

@@ -45,12 +45,11 @@ def cfmpfc_walker(cls, cassie, walker: dict, terrain, where: str):
     """A CF-MPFC walker half (``cls``) planning for ``terrain`` on the fixed-spring model
     and tracking on the spring-model robot, as ``cfmpfc sim cfmpfc --springs`` builds it."""
     from cfmpfc.control.cfmpfc import CfMpfc
-    from cfmpfc.control.cfmpfc_walker import CfmpfcWalkerSettings
+    from cfmpfc.control.cfmpfc_walker import CfmpfcWalkerSettings, planner_nlp
     from cfmpfc.models.cassie import load_cassie
-    from cfmpfc.transcription.cascaded import CascadedNlp
 
     settings = build(CfmpfcWalkerSettings, walker, where)
-    return cls(CfMpfc(CascadedNlp(load_cassie(), terrain)), cassie, settings)
+    return cls(CfMpfc(planner_nlp(load_cassie(), terrain, settings)), cassie, settings)
 
 
 # --- ALIP MPFC ----------------------------------------------------------------------------

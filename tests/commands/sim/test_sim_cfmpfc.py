@@ -103,11 +103,11 @@ def _walked(record, loop):
 
 
 # The targets of issue 11 (item 6), not met yet (fixed-spring plant, HPIPM planner at 20 Hz):
-# the blocks course reaches its goal from some starts only (3 of 12 starts 4 mm apart,
-# README, "CF-MPFC in closed loop"); from this one the pelvis sinks at 12.2 s on the 30 cm
-# step up; stone seed 1 reaches its goal with every touchdown on its stone but one 6.4 cm
-# from the plan. Strict expected failures: a fix turns them into XPASS, which fails the
-# suite until the mark is removed (README, "CF-MPFC in closed loop").
+# the blocks course reaches its goal from this start, but from 5 of 12 starts 3 mm apart
+# only (README, "CF-MPFC in closed loop"), and not within 5 cm of every plan (one
+# touchdown 8.7 cm from it); stone seed 1 reaches its goal with every touchdown on its
+# stone but one 6.4 cm from the plan. Strict expected failures: a fix turns them into
+# XPASS, which fails the suite until the mark is removed.
 UNMET = pytest.mark.xfail(reason="issue 11 target not met yet (see comment)", strict=True)
 
 
@@ -117,7 +117,6 @@ def blocks_run():
 
 
 @pytest.mark.slow
-@UNMET
 def test_blocks_course_reaches_its_goal(blocks_run):
     """Issue 11's blocks target: 20, 25 and 30 cm up and down in one trial without a fall,
     the executed swing feet never more than 1 cm into the terrain (MuJoCo)."""
@@ -191,3 +190,12 @@ def test_bench_heights_json(tmp_path):
     assert run["controller"] == "cfmpfc" and run["height_m"] == pytest.approx(0.1)
     assert isinstance(run["success"], bool)
     assert data["highest_m"]["cfmpfc"] == (0.1 if run["success"] else None)
+
+
+def test_bench_heights_swing_midpoint_is_checked(tmp_path, capsys):
+    """`bench heights --swing-midpoint W` needs W >= 0 (named in the message, nothing run)."""
+    for bad in ("-1", "nan"):
+        assert main(["bench", "heights", "--swing-midpoint", bad, "--results",
+                     str(tmp_path / "r.jsonl"), "--no-progress"]) == 2
+        assert "--swing-midpoint" in capsys.readouterr().out
+    assert not (tmp_path / "r.jsonl").exists()
