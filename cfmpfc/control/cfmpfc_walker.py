@@ -80,7 +80,8 @@ class CfmpfcWalkerSettings:
     swing_margin: float = 0.03
     swing_margin_behind: float = 0.0        # growth past every far face in x [m]
     swing_margin_drop: float = 0.12         # ... and more past one with a drop >= 10 cm
-    swing_midpoint: float = 0.0             # the planner's CostWeights.swing_midpoint (0: off)
+    swing_midpoint: float = 1000.0          # the planner's CostWeights.swing_midpoint (0: off)
+    swing_midpoint_rise: float = 0.10       # ... on a terrain whose surfaces differ this much
     start_sway_s: float = 0.4               # gait initiation sway before walking [s]
     max_expired_s: float = 0.2
     max_bad_s: float = 0.02
@@ -102,9 +103,10 @@ class CfmpfcWalkerSettings:
                      "decay_s", "foot_margin_x", "foot_margin_open", "roomy_depth",
                      "roomy_back_per_rise",
                      "swing_margin", "swing_margin_drop",
-                     "swing_margin_behind", "start_sway_s", "swing_midpoint"):
+                     "swing_margin_behind", "start_sway_s", "swing_midpoint",
+                     "swing_midpoint_rise"):
             zero_ok = "margin" in name or name in ("roomy_back_per_rise", "start_sway_s",
-                                                   "swing_midpoint")
+                                                   "swing_midpoint", "swing_midpoint_rise")
             x, low = getattr(self, name), 0.0 if zero_ok else 1e-12
             if not (isinstance(x, (int, float)) and math.isfinite(x) and x >= low):
                 raise ValueError(f"CfmpfcWalkerSettings.{name}: expected "
@@ -131,16 +133,30 @@ class PlanInForce:
     status: str
 
 
+def midpoint_weight(terrain, settings: CfmpfcWalkerSettings) -> float:
+    """The between-knot swing clearance weight the walker's planner gets on ``terrain``:
+    ``settings.swing_midpoint`` where the terrain's surfaces differ in height by
+    ``swing_midpoint_rise`` or more (a face for the chord between two knots to cut
+    through), else 0. Not in the thesis's cost (8.15). Measured (closed loop, HPIPM,
+    ideal timing, with the 19 / 25 cm riser erosions): at 1000 the blocks course was
+    crossed from 7 of 12 starts 3 mm apart against 5 of 12 without it and `bench heights`
+    crossed the 30 cm block, which it does not without; the ten stone fields (13-14 cm of
+    height range) gave 30 of 30 either way; on the flat 23 cm beam it put a touchdown
+    2.3 cm outside its eroded foothold (0.7 cm from the beam's edge), hence the rise."""
+    if not settings.swing_midpoint:
+        return 0.0
+    tops = [b.top for b in getattr(terrain, "boxes", ())]
+    rise = max(tops) - min(tops) if tops else 0.0
+    return float(settings.swing_midpoint) if rise >= settings.swing_midpoint_rise - 1e-9 else 0.0
+
+
 def planner_nlp(model, terrain, settings: CfmpfcWalkerSettings, cascaded=None):
     """The planner's problem for ``terrain``: ``cascaded`` (None: the defaults) with the
-    walker's between-knot swing clearance (``settings.swing_midpoint``, not in the
-    thesis's cost 8.15; off by default). At 1000 with the roomy erosions it crossed the
-    blocks course from 7 of 12 starts 3 mm apart against 5 of 12 without it, but put one
-    beam touchdown 2.3 cm beside its eroded foothold (at 4000 a foot landed beside the
-    beam)."""
+    walker's between-knot swing clearance (`midpoint_weight`)."""
     from cfmpfc.transcription.cascaded import CascadedNlp, with_swing_midpoint
-    if settings.swing_midpoint:
-        cascaded = with_swing_midpoint(cascaded, settings.swing_midpoint)
+    w = midpoint_weight(terrain, settings)
+    if w:
+        cascaded = with_swing_midpoint(cascaded, w)
     return CascadedNlp(model, terrain, cascaded)
 
 
@@ -467,4 +483,4 @@ class CfmpfcWalker:
                          "feet": np.array(feet), "solve_s": cur.solve_s, "status": cur.status}}
 
 
-__all__ = ["planner_nlp", "CfmpfcWalker", "CfmpfcWalkerSettings", "PlanInForce", "set_walking_velocity"]
+__all__ = ["midpoint_weight", "planner_nlp", "CfmpfcWalker", "CfmpfcWalkerSettings", "PlanInForce", "set_walking_velocity"]

@@ -39,12 +39,14 @@ def block_scene(height: float, v_des=(0.5, 0.0)):
 
 def run_trial(spec: dict) -> dict:
     """One walk of ``spec`` ({"controller", "height_m", "v_des", "timing", "planner_hz"},
-    and "swing_midpoint" for CF-MPFC when it is not 0)."""
+    and "swing_midpoint" for CF-MPFC when given; else the walker's default)."""
     from cfmpfc.commands.sim import cfmpfc as cf
     scene = block_scene(spec["height_m"], tuple(spec["v_des"]))
     if spec["controller"] == "cfmpfc":
         from cfmpfc.control.cfmpfc_walker import CfmpfcWalkerSettings
-        walker = CfmpfcWalkerSettings(swing_midpoint=spec.get("swing_midpoint", 0.0))
+        given = ({"swing_midpoint": spec["swing_midpoint"], "swing_midpoint_rise": 0.0}
+                 if "swing_midpoint" in spec else {})
+        walker = CfmpfcWalkerSettings(**given)
         record, loop, _ = cf.run_cfmpfc(scene, spec["timing"], spec["planner_hz"],
                                         walker_settings=walker)
     else:
@@ -68,9 +70,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--v-des", type=float, default=0.5, help="forward speed command (0.5 m/s)")
     p.add_argument("--timing", default="ideal", choices=("ideal", "realtime"))
     p.add_argument("--planner-hz", type=float, default=20.0, help="CF-MPFC ticks per s (20)")
-    p.add_argument("--swing-midpoint", type=float, default=0.0, metavar="W",
+    p.add_argument("--swing-midpoint", type=float, default=None, metavar="W",
                    help="CF-MPFC's between-knot swing clearance weight, as in `sim cfmpfc "
-                        "--swing-midpoint` (0: off, the default)")
+                        "--swing-midpoint` (default: the walker's, 1000 on every block here; 0: off)")
     add_sweep_arguments(p, "out/sweeps/heights.jsonl")
     p.add_argument("--json", default=None, metavar="PATH", help="write the runs as JSON")
 
@@ -86,14 +88,15 @@ def main(args: argparse.Namespace) -> int:
         print("cfmpfc bench heights: --heights in (0, 0.6] m, --v-des in (0, 1.5] m/s, "
               "--planner-hz in (0, 2000]")
         return 2
-    if not (np.isfinite(args.swing_midpoint) and args.swing_midpoint >= 0):
+    if args.swing_midpoint is not None and not (np.isfinite(args.swing_midpoint)
+                                                and args.swing_midpoint >= 0):
         print(f"cfmpfc bench heights: --swing-midpoint: expected a weight >= 0, got "
               f"{args.swing_midpoint}")
         return 2
     specs = [{"controller": c, "height_m": round(float(h), 4), "v_des": [args.v_des, 0.0],
               "timing": args.timing, "planner_hz": args.planner_hz}
              | ({"swing_midpoint": float(args.swing_midpoint)}
-                if c == "cfmpfc" and args.swing_midpoint else {})
+                if c == "cfmpfc" and args.swing_midpoint is not None else {})
              for c in controllers for h in args.heights]
     records = run_sweep(run_trial, specs, args.results, options_from(args, "walks"))
     runs = []

@@ -68,19 +68,20 @@ TABLE_FIELDS = STONE_FIELDS + (BUDGET, TRUST)  # what the table groups by (BUDGE
 
 def trial_spec(terrain: str, seed: int | None = None, seconds: float | None = None,
                controller: str = "mpfc", timing: str = "ideal", start_dx: float = 0.0,
-               swing_midpoint: float = 0.0) -> dict:
+               swing_midpoint: float | None = None) -> dict:
     """A run as a plain dict: everything its outcome depends on (``start_dx``, the start
     pose's x shift of a robustness trial, and ``swing_midpoint``, CF-MPFC's between-knot
-    clearance weight, only when nonzero: older results keep their key)."""
+    clearance weight on every terrain, only when given: None walks the walker's default,
+    `cfmpfc_walker.midpoint_weight`)."""
     spec = {"terrain": terrain, "seed": None if seed is None else int(seed),
             "seconds": None if seconds is None else float(seconds),
             "controller": controller, "timing": timing}
     if start_dx:
         spec["start_dx"] = round(float(start_dx), 9)
-    if swing_midpoint:
+    if swing_midpoint is not None:
         if controller != "cfmpfc":
             raise ValueError(f"swing_midpoint: a CF-MPFC weight, got controller {controller!r}")
-        if not (math.isfinite(swing_midpoint) and swing_midpoint > 0):
+        if not (math.isfinite(swing_midpoint) and swing_midpoint >= 0):
             raise ValueError(f"swing_midpoint: expected a weight >= 0, got {swing_midpoint!r}")
         spec["swing_midpoint"] = float(swing_midpoint)
     return spec
@@ -136,7 +137,9 @@ def run_trial(spec: dict) -> dict:
         from cfmpfc.commands.sim import cfmpfc as cf
         scene = cf.cfmpfc_scene(spec["terrain"], spec["seed"] or 0, None, spec["seconds"])
         from cfmpfc.control.cfmpfc_walker import CfmpfcWalkerSettings
-        walker = CfmpfcWalkerSettings(swing_midpoint=spec.get("swing_midpoint", 0.0))
+        given = ({"swing_midpoint": spec["swing_midpoint"], "swing_midpoint_rise": 0.0}
+                 if "swing_midpoint" in spec else {})
+        walker = CfmpfcWalkerSettings(**given)
         record, loop, _ = cf.run_cfmpfc(scene, spec["timing"], start_offset=offset,
                                         walker_settings=walker)
         out = cf.result_json(scene, record, loop, spec["timing"])
@@ -150,7 +153,7 @@ def run_trial(spec: dict) -> dict:
 
 def specs_for(trials: int, seed: int, seconds: float | None, controller: str,
               timing: str, starts: int = 1, start_step: float = 0.001,
-              scenes=None, swing_midpoint: float = 0.0) -> list[dict]:
+              scenes=None, swing_midpoint: float | None = None) -> list[dict]:
     """Every scene (or those of ``scenes``), then ``trials`` stone fields; each from
     ``starts`` start poses, shifted by 0, ``start_step``, 2 ``start_step``, ... in x (a walk
     is a chaotic system: one start is one sample of its outcome)."""
@@ -193,9 +196,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenes", nargs="*", default=None, metavar="SCENE",
                    help="the scenes to walk besides the stone fields (default: all of the "
                         "controller's; none with an empty list)")
-    p.add_argument("--swing-midpoint", type=float, default=0.0, metavar="W",
-                   help="--controller cfmpfc: the between-knot swing clearance weight, as in "
-                        "`sim cfmpfc --swing-midpoint` (0: off, the default)")
+    p.add_argument("--swing-midpoint", type=float, default=None, metavar="W",
+                   help="--controller cfmpfc: the between-knot swing clearance weight on every "
+                        "terrain, as in `sim cfmpfc --swing-midpoint` (default: the walker's, "
+                        "1000 where the terrain has 10 cm or more of height change; 0: off)")
     add_sweep_arguments(p, "out/sweeps/walking.jsonl")
     p.add_argument("--json", default=None, metavar="PATH", help="write the runs as JSON")
     g = p.add_argument_group("--sweep stones (success rates; --trials fields per combination)")

@@ -60,7 +60,8 @@ def make_walker(terrain, plant, timing: str = "ideal", planner_hz: float | None 
     the measurement) tracking on ``plant`` (the simulated robot's model); ``timing`` and
     ``planner_hz`` replace the ``walker`` settings' own, and so does ``iterations`` unless
     it is None. The walker's ``swing_midpoint`` goes into the planner's cost weights
-    (`planner_nlp`)."""
+    (`planner_nlp`); without ``walker`` settings, backend "c" gets the defaults with it
+    at 0, the problem of the committed C package."""
     import dataclasses
 
     from cfmpfc.control.cfmpfc import CfMpfc
@@ -68,7 +69,7 @@ def make_walker(terrain, plant, timing: str = "ideal", planner_hz: float | None 
     from cfmpfc.models.cassie import load_cassie
     from cfmpfc.control.cfmpfc import CfmpfcSettings
     model = plant if plant.nq == 19 else load_cassie()
-    s = walker or CfmpfcWalkerSettings()
+    s = walker or CfmpfcWalkerSettings(**({"swing_midpoint": 0.0} if backend == "c" else {}))
     nlp = planner_nlp(model, terrain, s, cascaded)
     planner_settings = planner_settings or CfmpfcSettings(backend=backend)
     s = dataclasses.replace(s, timing=timing, planner_hz=planner_hz,
@@ -257,9 +258,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="commanded velocity (default 0.5 0; flat: a changing schedule)")
     p.add_argument("--iterations", type=int, default=1, metavar="N",
                    help="real-time SQP iterations per planner tick (1; at most 20)")
-    p.add_argument("--swing-midpoint", type=float, default=0.0, metavar="W",
+    p.add_argument("--swing-midpoint", type=float, default=None, metavar="W",
                    help="weight of the swing clearance between knots (CostWeights."
-                        "swing_midpoint, not in the thesis; 0: off, the default; 4000 = Q_psi)")
+                        "swing_midpoint, not in the thesis; default: the walker's, 1000 on a "
+                        "terrain with 10 cm or more of height change, else 0, and 0 with "
+                        "--backend c, whose committed package is generated without it; "
+                        "0: off; 4000 = Q_psi)")
     p.add_argument("--springs", action="store_true", help="simulate the leaf springs")
     p.add_argument("--lateral-gain", type=float, default=None, metavar="G",
                    help=f"the operator's lateral velocity per metre off the course's line "
@@ -302,8 +306,16 @@ def main(args: argparse.Namespace) -> int:
             scene = dataclasses.replace(scene, lateral_gain=args.lateral_gain)
         if not 1 <= args.iterations <= 20:
             raise ValueError(f"--iterations: expected 1 to 20, got {args.iterations}")
-        if not (np.isfinite(args.swing_midpoint) and args.swing_midpoint >= 0):
-            raise ValueError(f"--swing-midpoint: expected a weight >= 0, got {args.swing_midpoint}")
+        from cfmpfc.control.cfmpfc_walker import CfmpfcWalkerSettings, midpoint_weight
+        if args.swing_midpoint is None:
+            walker = CfmpfcWalkerSettings(iterations=args.iterations,
+                                          **({"swing_midpoint": 0.0} if args.backend == "c" else {}))
+        else:
+            if not (np.isfinite(args.swing_midpoint) and args.swing_midpoint >= 0):
+                raise ValueError(f"--swing-midpoint: expected a weight >= 0, got {args.swing_midpoint}")
+            walker = CfmpfcWalkerSettings(iterations=args.iterations,
+                                          swing_midpoint=args.swing_midpoint, swing_midpoint_rise=0.0)
+        args.swing_midpoint = midpoint_weight(scene.terrain, walker)
         if args.swing_midpoint and args.backend == "c":
             raise ValueError("--swing-midpoint with --backend c: the committed C package is "
                              "generated without it (build one with `cfmpfc codegen cfmpfc "
@@ -332,11 +344,8 @@ def main(args: argparse.Namespace) -> int:
               f"{'estimated' if args.estimation else 'ground truth'}")
     progress, close_bar = sim_progress(scene.duration, args.no_progress)
 
-    from cfmpfc.control.cfmpfc_walker import CfmpfcWalkerSettings
     record, loop, _ = run_cfmpfc(scene, args.timing, hz, args.springs, progress,
-                                 walker_settings=CfmpfcWalkerSettings(
-                                     iterations=args.iterations, swing_midpoint=args.swing_midpoint),
-                                 backend=args.backend, source=source)
+                                 walker_settings=walker, backend=args.backend, source=source)
     close_bar()
     out = result_json(scene, record, loop, args.timing)
     out["iterations"] = args.iterations

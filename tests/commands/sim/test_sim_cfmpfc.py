@@ -103,10 +103,10 @@ def _walked(record, loop):
 
 
 # The targets of issue 11 (item 6), not met yet (fixed-spring plant, HPIPM planner at 20 Hz):
-# the blocks course reaches its goal from this start, but from 5 of 12 starts 3 mm apart
-# only (README, "CF-MPFC in closed loop"), and not within 5 cm of every plan (one
-# touchdown 8.7 cm from it); stone seed 1 reaches its goal with every touchdown on its
-# stone but one 6.4 cm from the plan. Strict expected failures: a fix turns them into
+# the blocks course reaches its goal from this start, but from 7 of 12 starts 3 mm apart
+# only (README, "CF-MPFC in closed loop"), and not on plan: one touchdown 22.6 cm from
+# it, one off the eroded footholds; stone seed 1 reaches its goal with every touchdown on
+# its stone but one 6.0 cm from the plan. Strict expected failures: a fix turns them into
 # XPASS, which fails the suite until the mark is removed.
 UNMET = pytest.mark.xfail(reason="issue 11 target not met yet (see comment)", strict=True)
 

@@ -163,9 +163,16 @@ def test_the_between_knot_clearance_reaches_the_planner_and_keeps_old_keys(tmp_p
     with pytest.raises(ValueError, match="swing_midpoint"):
         CfmpfcWalkerSettings(swing_midpoint=float("nan"))
     cassie = load_cassie()
-    w = make_walker(T.flat(), cassie, walker=CfmpfcWalkerSettings(swing_midpoint=4000.0))
-    assert w.planner.nlp.wb.settings.weights.swing_midpoint == 4000.0
-    assert make_walker(T.flat(), cassie).planner.nlp.wb.settings.weights.swing_midpoint == 0.0
+    weight = lambda w: w.planner.nlp.wb.settings.weights.swing_midpoint  # noqa: E731
+    everywhere = CfmpfcWalkerSettings(swing_midpoint=4000.0, swing_midpoint_rise=0.0)
+    assert weight(make_walker(T.flat(), cassie, walker=everywhere)) == 4000.0
+    # the default: on where the surfaces differ by 10 cm or more, off on flat ground and
+    # for the committed C package
+    assert weight(make_walker(T.flat(), cassie)) == 0.0
+    assert weight(make_walker(T.blocks(0.1), cassie)) == CfmpfcWalkerSettings().swing_midpoint == 1000.0
+    assert weight(make_walker(T.blocks(0.05), cassie)) == 0.0
+    c = make_walker(T.blocks(0.2), cassie, backend="c")
+    assert weight(c) == 0.0 and c.planner._c is not None
     assert main(["sim", "cfmpfc", "--swing-midpoint", "-2", "--no-progress",
                  "--out", str(tmp_path)]) == 2
     assert "--swing-midpoint" in capsys.readouterr().out
