@@ -145,9 +145,21 @@ def midpoint_weight(terrain, settings: CfmpfcWalkerSettings) -> float:
     2.3 cm outside its eroded foothold (0.7 cm from the beam's edge), hence the rise."""
     if not settings.swing_midpoint:
         return 0.0
-    tops = [b.top for b in getattr(terrain, "boxes", ())]
-    rise = max(tops) - min(tops) if tops else 0.0
+    tops = [b.top for b in terrain.boxes]
+    rise = max(tops) - min(tops)
     return float(settings.swing_midpoint) if rise >= settings.swing_midpoint_rise - 1e-9 else 0.0
+
+
+def walker_settings(swing_midpoint: float | None = None, backend: str = "hpipm",
+                    **kw) -> CfmpfcWalkerSettings:
+    """Walker settings with the between-knot clearance as a command line gives it: None
+    keeps the default (`midpoint_weight`; 0 for backend "c", the committed C package's
+    problem), a weight applies on every terrain."""
+    if swing_midpoint is not None:
+        kw.update(swing_midpoint=swing_midpoint, swing_midpoint_rise=0.0)
+    elif backend == "c":
+        kw["swing_midpoint"] = 0.0
+    return CfmpfcWalkerSettings(**kw)
 
 
 def planner_nlp(model, terrain, settings: CfmpfcWalkerSettings, cascaded=None):
@@ -483,4 +495,4 @@ class CfmpfcWalker:
                          "feet": np.array(feet), "solve_s": cur.solve_s, "status": cur.status}}
 
 
-__all__ = ["midpoint_weight", "planner_nlp", "CfmpfcWalker", "CfmpfcWalkerSettings", "PlanInForce", "set_walking_velocity"]
+__all__ = ["midpoint_weight", "planner_nlp", "walker_settings", "CfmpfcWalker", "CfmpfcWalkerSettings", "PlanInForce", "set_walking_velocity"]

@@ -17,8 +17,7 @@ JSON (--json PATH): {"runs": [{"controller", "height_m", "success", "reason",
 from __future__ import annotations
 
 import argparse
-
-import numpy as np
+import math
 
 from cfmpfc.commands import write_json
 from cfmpfc.commands.bench.sweep import add_sweep_arguments, options_from, run_sweep
@@ -43,10 +42,8 @@ def run_trial(spec: dict) -> dict:
     from cfmpfc.commands.sim import cfmpfc as cf
     scene = block_scene(spec["height_m"], tuple(spec["v_des"]))
     if spec["controller"] == "cfmpfc":
-        from cfmpfc.control.cfmpfc_walker import CfmpfcWalkerSettings
-        given = ({"swing_midpoint": spec["swing_midpoint"], "swing_midpoint_rise": 0.0}
-                 if "swing_midpoint" in spec else {})
-        walker = CfmpfcWalkerSettings(**given)
+        from cfmpfc.control.cfmpfc_walker import walker_settings
+        walker = walker_settings(spec.get("swing_midpoint"))
         record, loop, _ = cf.run_cfmpfc(scene, spec["timing"], spec["planner_hz"],
                                         walker_settings=walker)
     else:
@@ -88,7 +85,7 @@ def main(args: argparse.Namespace) -> int:
         print("cfmpfc bench heights: --heights in (0, 0.6] m, --v-des in (0, 1.5] m/s, "
               "--planner-hz in (0, 2000]")
         return 2
-    if args.swing_midpoint is not None and not (np.isfinite(args.swing_midpoint)
+    if args.swing_midpoint is not None and not (math.isfinite(args.swing_midpoint)
                                                 and args.swing_midpoint >= 0):
         print(f"cfmpfc bench heights: --swing-midpoint: expected a weight >= 0, got "
               f"{args.swing_midpoint}")

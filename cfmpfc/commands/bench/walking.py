@@ -136,10 +136,8 @@ def run_trial(spec: dict) -> dict:
     elif spec["controller"] == "cfmpfc":
         from cfmpfc.commands.sim import cfmpfc as cf
         scene = cf.cfmpfc_scene(spec["terrain"], spec["seed"] or 0, None, spec["seconds"])
-        from cfmpfc.control.cfmpfc_walker import CfmpfcWalkerSettings
-        given = ({"swing_midpoint": spec["swing_midpoint"], "swing_midpoint_rise": 0.0}
-                 if "swing_midpoint" in spec else {})
-        walker = CfmpfcWalkerSettings(**given)
+        from cfmpfc.control.cfmpfc_walker import walker_settings
+        walker = walker_settings(spec.get("swing_midpoint"))
         record, loop, _ = cf.run_cfmpfc(scene, spec["timing"], start_offset=offset,
                                         walker_settings=walker)
         out = cf.result_json(scene, record, loop, spec["timing"])

@@ -65,11 +65,11 @@ def make_walker(terrain, plant, timing: str = "ideal", planner_hz: float | None 
     import dataclasses
 
     from cfmpfc.control.cfmpfc import CfMpfc
-    from cfmpfc.control.cfmpfc_walker import CfmpfcWalker, CfmpfcWalkerSettings, planner_nlp
+    from cfmpfc.control.cfmpfc_walker import CfmpfcWalker, planner_nlp, walker_settings
     from cfmpfc.models.cassie import load_cassie
     from cfmpfc.control.cfmpfc import CfmpfcSettings
     model = plant if plant.nq == 19 else load_cassie()
-    s = walker or CfmpfcWalkerSettings(**({"swing_midpoint": 0.0} if backend == "c" else {}))
+    s = walker or walker_settings(backend=backend)
     nlp = planner_nlp(model, terrain, s, cascaded)
     planner_settings = planner_settings or CfmpfcSettings(backend=backend)
     s = dataclasses.replace(s, timing=timing, planner_hz=planner_hz,
@@ -306,15 +306,11 @@ def main(args: argparse.Namespace) -> int:
             scene = dataclasses.replace(scene, lateral_gain=args.lateral_gain)
         if not 1 <= args.iterations <= 20:
             raise ValueError(f"--iterations: expected 1 to 20, got {args.iterations}")
-        from cfmpfc.control.cfmpfc_walker import CfmpfcWalkerSettings, midpoint_weight
-        if args.swing_midpoint is None:
-            walker = CfmpfcWalkerSettings(iterations=args.iterations,
-                                          **({"swing_midpoint": 0.0} if args.backend == "c" else {}))
-        else:
-            if not (np.isfinite(args.swing_midpoint) and args.swing_midpoint >= 0):
-                raise ValueError(f"--swing-midpoint: expected a weight >= 0, got {args.swing_midpoint}")
-            walker = CfmpfcWalkerSettings(iterations=args.iterations,
-                                          swing_midpoint=args.swing_midpoint, swing_midpoint_rise=0.0)
+        from cfmpfc.control.cfmpfc_walker import midpoint_weight, walker_settings
+        if args.swing_midpoint is not None and not (np.isfinite(args.swing_midpoint)
+                                                    and args.swing_midpoint >= 0):
+            raise ValueError(f"--swing-midpoint: expected a weight >= 0, got {args.swing_midpoint}")
+        walker = walker_settings(args.swing_midpoint, args.backend, iterations=args.iterations)
         args.swing_midpoint = midpoint_weight(scene.terrain, walker)
         if args.swing_midpoint and args.backend == "c":
             raise ValueError("--swing-midpoint with --backend c: the committed C package is "

@@ -173,6 +173,10 @@ def test_the_between_knot_clearance_reaches_the_planner_and_keeps_old_keys(tmp_p
     assert weight(make_walker(T.blocks(0.05), cassie)) == 0.0
     c = make_walker(T.blocks(0.2), cassie, backend="c")
     assert weight(c) == 0.0 and c.planner._c is not None
+    from cfmpfc.control.cfmpfc_walker import midpoint_weight, walker_settings
+    assert walker_settings() == CfmpfcWalkerSettings()                 # a command's default
+    assert midpoint_weight(T.flat(), walker_settings(500.0)) == 500.0  # a given W: everywhere
+    assert walker_settings(backend="c").swing_midpoint == 0.0
     assert main(["sim", "cfmpfc", "--swing-midpoint", "-2", "--no-progress",
                  "--out", str(tmp_path)]) == 2
     assert "--swing-midpoint" in capsys.readouterr().out
