@@ -77,9 +77,11 @@ class CfmpfcWalkerSettings:
     roomy_margin: tuple = (0.19, 0.25)      # ... facing a riser ahead / behind, on a tread
     roomy_depth: float = 0.30               # ... that keeps this much depth under them
     roomy_back_per_rise: float = 1.0        # ... behind: at least this times the riser
+    foot_margin_stair: float = 0.12         # ... facing a stair's riser behind (shallow tread)
     swing_margin: float = 0.03
     swing_margin_behind: float = 0.0        # growth past every far face in x [m]
     swing_margin_drop: float = 0.12         # ... and more past one with a drop >= 10 cm
+    swing_margin_tread: float = 0.05        # ... at most this onto a stair tread
     swing_midpoint: float = 1000.0          # the planner's CostWeights.swing_midpoint (0: off)
     swing_midpoint_rise: float = 0.10       # ... on a terrain whose surfaces differ this much
     start_sway_s: float = 0.4               # gait initiation sway before walking [s]
@@ -100,9 +102,10 @@ class CfmpfcWalkerSettings:
             raise ValueError(f"CfmpfcWalkerSettings.iterations: expected an int in [1, 20], "
                              f"got {self.iterations!r}")
         for name in ("rate_hz", "far_rad", "deflection_hz", "max_expired_s", "max_bad_s",
-                     "decay_s", "foot_margin_x", "foot_margin_open", "roomy_depth",
+                     "decay_s", "foot_margin_x", "foot_margin_open", "foot_margin_stair",
+                     "roomy_depth",
                      "roomy_back_per_rise",
-                     "swing_margin", "swing_margin_drop",
+                     "swing_margin", "swing_margin_drop", "swing_margin_tread",
                      "swing_margin_behind", "start_sway_s", "swing_midpoint",
                      "swing_midpoint_rise"):
             zero_ok = "margin" in name or name in ("roomy_back_per_rise", "start_sway_s",
@@ -173,7 +176,8 @@ def planner_nlp(model, terrain, settings: CfmpfcWalkerSettings, cascaded=None):
 
 
 def foot_centre_footholds(footholds, riser: float, open_: float | None = None,
-                          roomy=None, roomy_depth: float = 0.3, back_per_rise: float = 0.0):
+                          roomy=None, roomy_depth: float = 0.3, back_per_rise: float = 0.0,
+                          stair: float = 0.0):
     """The footholds eroded along x for the foot's centre (``walking.heading_footholds``
     in the world frame): the planner constrains the toe-heel midpoint, and a blade foot
     walking forward reaches half its length ahead of and behind it. A side facing a
@@ -191,7 +195,10 @@ def foot_centre_footholds(footholds, riser: float, open_: float | None = None,
     into the 30 cm block's face). Below a riser taller than ``roomy[1] / back_per_rise`` the back keeps
     ``back_per_rise`` times its height: the leg stepping down trails its tarsus up and back
     from the heel (with 20 cm the swing tarsus met the 30 cm block's edge as the foot
-    dropped past it; 30 cm, the riser's height, crosses it). Footholds shorter than the
+    dropped past it; 30 cm, the riser's height, crosses it). On a stair tread too shallow
+    for those, the back keeps at least ``stair`` from a riser that begins right behind it
+    (27 x 15 cm stairs, going down: with 8 cm the heel landed 3 cm from the landing's
+    edge and the swing tarsus met that edge). Footholds shorter than the
     erosion vanish. Anything that is not a set
     of footholds passes through unchanged (the planner reports it)."""
     from cfmpfc.control.walking import heading_footholds
@@ -205,11 +212,13 @@ def foot_centre_footholds(footholds, riser: float, open_: float | None = None,
     o = riser if open_ is None else open_
     pref = None if roomy is None else (tuple(roomy), (o, o), (o, o))
     return heading_footholds(items, np.eye(3), riser=(riser, riser), open_=(o, o), roomy=pref,
-                             min_depth=roomy_depth, back_per_rise=back_per_rise)
+                             min_depth=roomy_depth, back_per_rise=back_per_rise,
+                             stair_back=stair)
 
 
 def grown_clearance_query(terrain, margin: float, behind: float = 0.0,
-                          behind_drop: float = 0.0, drop: float = 0.1):
+                          behind_drop: float = 0.0, drop: float = 0.1,
+                          behind_tread: float | None = None, tread: float = 0.35):
     """A box terrain query whose boxes are ``margin`` wider on every side, ``behind`` more
     on their far side in x, and ``behind_drop`` more again where the surface beyond that
     side is at least ``drop`` lower (a step down); never higher. The swing-clearance cost
@@ -222,7 +231,13 @@ def grown_clearance_query(terrain, margin: float, behind: float = 0.0,
     a drop fell on field 1 and stubbed the toe on the 30 cm block, where the defaults
     cross field 1 and climb that block. Over a surface nothing changes. Queries without
     box arrays pass through unchanged. (Inflating the distance everywhere instead, corners
-    rounded, was tried: the trailing foot then catches the 20 cm block's edge.)"""
+    rounded, was tried: the trailing foot then catches the 20 cm block's edge.)
+    Where the lower surface begins at the face and ends within ``tread`` of it (a stair
+    tread), the growth past the drop is at most ``behind_tread``: the tread's footholds
+    put the heel 7 cm past the edge (27 x 15 cm stairs), and growing it 12 cm asked the
+    landing swing for a heel there that it could not have; the plans then came down
+    early and the swing tarsus met the edge (0 cm fell the same way, 5 cm crossed). The
+    elevation-map SDF's own ``grown`` has no such cap."""
     import copy
     if hasattr(terrain, "grown"):     # a query that grows itself (the elevation-map SDF)
         return terrain.grown(margin, behind, behind_drop, drop)
@@ -239,7 +254,16 @@ def grown_clearance_query(terrain, margin: float, behind: float = 0.0,
         reach = np.asarray(half, float)[:, 0] + margin + behind + behind_drop / 2
         beyond = np.column_stack([terrain.center[:, 0] + c * reach,       # the strip's middle
                                   terrain.center[:, 1] + sn * reach, terrain.top])
-        grow += np.where(terrain.height_under(beyond) <= terrain.top - drop, behind_drop, 0.0)
+        dropped = terrain.height_under(beyond) <= terrain.top - drop
+        step = np.full(len(half), float(behind_drop))
+        if behind_tread is not None and behind_tread < behind_drop:
+            hx = np.asarray(half, float)[:, 0]
+            near, far = (np.column_stack([terrain.center[:, 0] + c * r, terrain.center[:, 1] + sn * r,
+                                          terrain.top]) for r in (hx + 0.02, hx + tread))
+            h_near = terrain.height_under(near)
+            shallow = (h_near <= terrain.top - drop) & (np.abs(terrain.height_under(far) - h_near) >= 0.03)
+            step = np.where(shallow, float(behind_tread), step)
+        grow += np.where(dropped, step, 0.0)
     if grow.any():
         out.half[:, 0] += grow / 2              # the far face moves out by ``grow``,
         out.center[:, 0] += c * grow / 2        # along each box's own x axis
@@ -394,7 +418,8 @@ class CfmpfcWalker:
             self._terrain_in = meas.terrain
             s = self.settings
             self._terrain = grown_clearance_query(meas.terrain, s.swing_margin,
-                                                  s.swing_margin_behind, s.swing_margin_drop)
+                                                  s.swing_margin_behind, s.swing_margin_drop,
+                                                  behind_tread=s.swing_margin_tread)
         if self._terrain is not None:
             nlp.wb.terrain = self._terrain
         set_walking_velocity(nlp, meas.command.v_des)
@@ -413,7 +438,8 @@ class CfmpfcWalker:
             s = self.settings
             self._footholds = foot_centre_footholds(meas.footholds, s.foot_margin_x,
                                                     s.foot_margin_open, s.roomy_margin,
-                                                    s.roomy_depth, s.roomy_back_per_rise)
+                                                    s.roomy_depth, s.roomy_back_per_rise,
+                                                    s.foot_margin_stair)
         try:
             tick = self.planner.step(tw, qf, vf, self._footholds, self.settings.iterations)
         except Exception as exc:  # noqa: BLE001 - CfMpfc never raises; a stand-in might

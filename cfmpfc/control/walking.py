@@ -177,7 +177,7 @@ def heading_footholds(footholds: FootholdSet, R: np.ndarray, riser=(0.0, 0.0), o
                       window: float = 0.2, step: float = 0.03, drop=None, roomy=None,
                       contiguous: float = 0.1, min_depth: float = 0.05,
                       wide: float = 0.0, margin: float = 0.0,
-                      back_per_rise: float = 0.0) -> FootholdSet:
+                      back_per_rise: float = 0.0, stair_back: float = 0.0) -> FootholdSet:
     """Footholds in the heading frame turned by ``R`` about z (``p' = R' p``), each shrunk
     by the sole's segment on the frame's x axis (footholds that vanish are dropped).
 
@@ -198,7 +198,9 @@ def heading_footholds(footholds: FootholdSet, R: np.ndarray, riser=(0.0, 0.0), o
     shrink stopped the perceived ascent. ``back_per_rise`` makes the preferred back shrink
     below a riser at least that times the riser's height: a leg stepping down trails its
     shank up and back from the heel, so the clearance it needs from the face grows with
-    the drop.
+    the drop. ``stair_back`` is the least back shrink below a riser whose higher
+    neighbour begins within ``contiguous`` (a stair tread stepped down onto, where no
+    roomy shrink fits), for the same shank.
     ``c_i - max(a_x front, -a_x back)`` is exact for a segment.
     """
     drop = open_ if drop is None else drop
@@ -215,6 +217,7 @@ def heading_footholds(footholds: FootholdSet, R: np.ndarray, riser=(0.0, 0.0), o
     for f, (lo, hi), poly in zip(turned, boxes, polygons):
         z = float(f.height_at(0.5 * (lo[:2] + hi[:2])))
         up, down, nose = [False, False], [False, False], [False, False]    # (front, back)
+        stair = False                 # a contiguous riser behind (a stair's, stepping down)
         rise = [0.0, 0.0]             # the tallest riser on each side
         far_back = np.inf             # gap to a higher neighbour behind in (window, wide]
         for g, (glo, ghi), gpoly in zip(turned, boxes, polygons):
@@ -232,6 +235,7 @@ def heading_footholds(footholds: FootholdSet, R: np.ndarray, riser=(0.0, 0.0), o
                     rise[side] = max(rise[side], dz)
                     down[side] |= dz <= -step
                     nose[side] |= dz <= -step and gap <= contiguous
+                    stair |= side == 1 and dz >= step and gap <= contiguous
 
         def shrink(riser_, drop_, nosing_):
             out = [riser_[i] if up[i] else nosing_[i] if nose[i] else drop_[i] if down[i]
@@ -241,6 +245,8 @@ def heading_footholds(footholds: FootholdSet, R: np.ndarray, riser=(0.0, 0.0), o
             return out
 
         front, back = shrink(riser, drop, drop)
+        if stair and stair_back > 0:
+            back = max(back, stair_back)
         if roomy is not None:
             pref = shrink(*roomy)
             if up[1]:

@@ -254,6 +254,53 @@ def test_roomy_erosion_behind_grows_with_the_riser():
         CfmpfcWalkerSettings(roomy_back_per_rise=float("nan"))
 
 
+def test_stair_treads_keep_the_heel_from_the_riser_behind_and_the_clearance_lets_it_land():
+    """27 x 15 cm stairs: a tread stepped down onto keeps ``stair`` from the riser right
+    behind it where no roomy erosion fits; a stone with a higher one across a gap, and the
+    ground below a block (roomy), do not change. The clearance grows past a drop onto such a
+    tread by ``behind_tread`` only, past a drop onto deep ground by ``behind_drop``."""
+    x = lambda f: (f.vertices[:, 0].min(), f.vertices[:, 0].max())      # noqa: E731
+    stairs = T.stairs_up_down(0.27, 0.15, steps=2, landing=1.0)
+    args = (0.08, 0.05, (0.19, 0.25), 0.30, 1.0)
+    plain = foot_centre_footholds(stairs.footholds, *args)
+    kept = foot_centre_footholds(stairs.footholds, *args, stair=0.12)
+    heights = [round(float(f.vertices[0, 2]), 3) for f in stairs.footholds]
+    down = [k for k in range(1, len(heights) - 1) if heights[k - 1] > heights[k]]
+    assert down                                             # the treads of the way down
+    for k, (f, p, e) in enumerate(zip(stairs.footholds, plain, kept)):
+        if k in down:
+            assert x(p)[0] == pytest.approx(x(f)[0] + 0.08)
+            assert x(e) == pytest.approx((x(f)[0] + 0.12, x(p)[1]))
+        else:
+            assert x(e) == pytest.approx(x(p))
+    stone = T.Terrain("two", (T.Box([0.0, 0.0, -0.2], [0.53, 0.5, 1.0]),
+                              T.Box([0.6, 0.0, -0.5], [0.53, 0.5, 1.0])), goal_x=1.0, margin=0.04)
+    for a, b in zip(foot_centre_footholds(stone.footholds, *args),
+                    foot_centre_footholds(stone.footholds, *args, stair=0.12)):
+        assert x(a) == pytest.approx(x(b))
+    blocks = T.blocks(0.2)
+    for a, b in zip(foot_centre_footholds(blocks.footholds, *args),
+                    foot_centre_footholds(blocks.footholds, *args, stair=0.12)):
+        assert x(a) == pytest.approx(x(b))
+    # clearance: the landing (a drop onto a tread) and the last tread (onto deep ground)
+    td = TerrainDistance(stairs)
+    grown = grown_clearance_query(td, 0.03, 0.0, 0.12, behind_tread=0.05)
+    uncapped = grown_clearance_query(td, 0.03, 0.0, 0.12)
+    far = lambda q: q.center[:, 0] + q.half[:, 0]            # noqa: E731
+    landing = int(np.argmax(td.top))
+    last = len(td.top) - 2                                   # the lowest tread, before the ground
+    assert far(grown)[landing] == pytest.approx(far(td)[landing] + 0.03 + 0.05)
+    assert far(uncapped)[landing] == pytest.approx(far(td)[landing] + 0.03 + 0.12)
+    assert far(grown)[last] == pytest.approx(far(td)[last] + 0.03 + 0.12)
+    blocks_td = TerrainDistance(blocks)
+    assert np.allclose(grown_clearance_query(blocks_td, 0.03, 0.0, 0.12, behind_tread=0.05).half,
+                       grown_clearance_query(blocks_td, 0.03, 0.0, 0.12).half)
+    with pytest.raises(ValueError, match="foot_margin_stair"):
+        CfmpfcWalkerSettings(foot_margin_stair=-0.1)
+    with pytest.raises(ValueError, match="swing_margin_tread"):
+        CfmpfcWalkerSettings(swing_margin_tread=float("nan"))
+
+
 def test_settings_are_validated():
     with pytest.raises(ValueError, match="timing"):
         CfmpfcWalkerSettings(timing="fast")

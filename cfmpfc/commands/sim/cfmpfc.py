@@ -36,6 +36,10 @@ import numpy as np
 from cfmpfc.commands import sim_progress, write_json
 
 V_DES = (0.5, 0.0)          # the planner's walking velocity (WholeBodySettings.velocity)
+# ... but the stairs' 0.375 m/s (thesis 5.3.1): at 0.5 the 0.4 s steps mix one and two
+# treads per step, and a foot lifting off 3 cm before a riser to climb two (30 cm) met
+# the nosing (0 of 3 starts)
+SCENE_V_DES = {"stairs": (0.375, 0.0)}
 # every QP of algorithm 3 solved exactly (HPIPM): at OSQP's real-time budget (20 + 20
 # iterations) the plans' touchdown rows keep ~3 cm violations in closed loop and the swing
 # toe runs into the 20 cm block's face
@@ -78,14 +82,16 @@ def make_walker(terrain, plant, timing: str = "ideal", planner_hz: float | None 
 
 
 def cfmpfc_scene(name: str, seed: int = 0, v_des=None, seconds: float | None = None):
-    """The scene (cfmpfc.sim.scenes) for CF-MPFC: the planner's 0.5 m/s by default; flat
+    """The scene (cfmpfc.sim.scenes) for CF-MPFC: the planner's 0.5 m/s by default (the
+    stairs: ``SCENE_V_DES``); flat
     is the changing-velocity walk (CF-MPFC plans forward walking, no yaw); the operator
     holds the course's line (``LATERAL_GAIN``)."""
     from dataclasses import replace
 
     from cfmpfc.sim.runner import CommandSchedule
     from cfmpfc.sim.scenes import build_scene
-    scene = build_scene(name, seed, V_DES if v_des is None else v_des, seconds)
+    scene = build_scene(name, seed, SCENE_V_DES.get(name, V_DES) if v_des is None else v_des,
+                        seconds)
     scene = replace(scene, lateral_gain=LATERAL_GAIN)
     if name == "flat" and v_des is None:
         scene = replace(scene, commands=CommandSchedule(FLAT_COMMANDS), goal=False,

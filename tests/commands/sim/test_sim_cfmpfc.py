@@ -106,8 +106,9 @@ def _walked(record, loop):
 # the blocks course reaches its goal from this start, but from 7 of 12 starts 3 mm apart
 # only (README, "CF-MPFC in closed loop"), and not on plan: one touchdown 22.6 cm from
 # it, one off the eroded footholds; stone seed 1 reaches its goal with every touchdown on
-# its stone but one 6.0 cm from the plan. Strict expected failures: a fix turns them into
-# XPASS, which fails the suite until the mark is removed.
+# its stone but one 6.0 cm from the plan; the stairs reach their goal from this start,
+# one touchdown 32 cm from its plan, and from 1 of 6 starts. Strict expected failures: a
+# fix turns them into XPASS, which fails the suite until the mark is removed.
 UNMET = pytest.mark.xfail(reason="issue 11 target not met yet (see comment)", strict=True)
 
 
@@ -144,6 +145,23 @@ def test_stepping_stones(seed):
 def test_beam():
     record, loop, _ = run_cfmpfc(cfmpfc_scene("beam"), "ideal")
     _walked(record, loop)
+
+
+@pytest.mark.slow
+@UNMET
+def test_stairs():
+    """27 x 15 cm stairs up and down at the thesis's 0.375 m/s: from this start the goal is
+    reached, but a touchdown lands 32 cm from its plan; from 5 of 6 starts 3 mm apart it
+    falls (README, "CF-MPFC in closed loop")."""
+    record, loop, _ = run_cfmpfc(cfmpfc_scene("stairs"), "ideal")
+    _walked(record, loop)
+
+
+def test_stairs_scene_walks_at_the_thesis_speed():
+    """The stairs at thesis 5.3.1's 0.375 m/s, every other scene at the planner's 0.5."""
+    assert cfmpfc_scene("stairs").commands.rows == [(0.0, 0.375, 0.0, 0.0)]
+    assert cfmpfc_scene("beam").commands.rows == [(0.0, 0.5, 0.0, 0.0)]
+    assert cfmpfc_scene("stairs", v_des=(0.3, 0.0)).commands.rows == [(0.0, 0.3, 0.0, 0.0)]
 
 
 @pytest.mark.slow
