@@ -136,7 +136,10 @@ def test_a_hung_or_crashed_controller_gets_zero_torques_and_a_restart(fault):
     cfg = stack_config("stack_standing.yaml", 0.4, robot_sim={"answer_timeout": 5.0},
                        dispatcher={"watchdog_timeout": 0.2})
     cfg = StackConfig(processes=cfg.processes, terrain=cfg.terrain,
-                      supervisor=SupervisorSettings(hang_timeout=1.0, restart_backoff=0.1))
+                      supervisor=SupervisorSettings(hang_timeout=0.4, restart_backoff=0.05))
+    # the fresh loop must start before the robot, on the watchdog's zero torques, tilts
+    # and ends the run: ~1.1 s of wall time after the hang here, under load sooner (a
+    # hang timeout of 1.0 s lost that race once in a CI run)
     s = Supervisor(cfg)
     s.start()
     osc = s.loop("osc")
