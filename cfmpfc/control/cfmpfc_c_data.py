@@ -73,6 +73,9 @@ def solver_data(nlp, solver, settings) -> SolverData:
     check_supported(settings)
     wb, s, cs = nlp.wb, nlp.structure, nlp.settings
     ws, w, g = wb.structure, wb.settings.weights, wb.settings.gait
+    if w.swing_shank:
+        raise ValueError(f"CostWeights.swing_shank: the C solver has no tarsus clearance rows "
+                         f"(0 for backend c), got {w.swing_shank!r}")
     K, nt, N, F, S = wb.K, wb.nt, nlp.N, nlp.F, nlp.S
     d = SolverData()
     I, D, A = d.ints, d.doubles, d.arrays

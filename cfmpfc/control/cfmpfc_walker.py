@@ -84,6 +84,8 @@ class CfmpfcWalkerSettings:
     swing_margin_tread: float = 0.05        # ... at most this onto a stair tread
     swing_midpoint: float = 1000.0          # the planner's CostWeights.swing_midpoint (0: off)
     swing_midpoint_rise: float = 0.10       # ... on a terrain whose surfaces differ this much
+    swing_shank: float = 0.0                # the planner's CostWeights.swing_shank (0: off;
+                                            # stairs 2 of 7 starts at 4000, 1 of 6 without)
     start_sway_s: float = 0.4               # gait initiation sway before walking [s]
     max_expired_s: float = 0.2
     max_bad_s: float = 0.02
@@ -107,9 +109,10 @@ class CfmpfcWalkerSettings:
                      "roomy_back_per_rise",
                      "swing_margin", "swing_margin_drop", "swing_margin_tread",
                      "swing_margin_behind", "start_sway_s", "swing_midpoint",
-                     "swing_midpoint_rise"):
+                     "swing_midpoint_rise", "swing_shank"):
             zero_ok = "margin" in name or name in ("roomy_back_per_rise", "start_sway_s",
-                                                   "swing_midpoint", "swing_midpoint_rise")
+                                                   "swing_midpoint", "swing_midpoint_rise",
+                                                   "swing_shank")
             x, low = getattr(self, name), 0.0 if zero_ok else 1e-12
             if not (isinstance(x, (int, float)) and math.isfinite(x) and x >= low):
                 raise ValueError(f"CfmpfcWalkerSettings.{name}: expected "
@@ -162,16 +165,20 @@ def walker_settings(swing_midpoint: float | None = None, backend: str = "hpipm",
         kw.update(swing_midpoint=swing_midpoint, swing_midpoint_rise=0.0)
     elif backend == "c":
         kw["swing_midpoint"] = 0.0
+    if backend == "c":
+        kw["swing_shank"] = 0.0             # rows the C solver does not have
     return CfmpfcWalkerSettings(**kw)
 
 
 def planner_nlp(model, terrain, settings: CfmpfcWalkerSettings, cascaded=None):
     """The planner's problem for ``terrain``: ``cascaded`` (None: the defaults) with the
-    walker's between-knot swing clearance (`midpoint_weight`)."""
-    from cfmpfc.transcription.cascaded import CascadedNlp, with_swing_midpoint
-    w = midpoint_weight(terrain, settings)
+    walker's between-knot swing clearance (`midpoint_weight`) and tarsus clearance
+    (``swing_shank``)."""
+    from cfmpfc.transcription.cascaded import CascadedNlp, with_cost_weights
+    w = {"swing_midpoint": midpoint_weight(terrain, settings), "swing_shank": settings.swing_shank}
+    w = {k: v for k, v in w.items() if v}
     if w:
-        cascaded = with_swing_midpoint(cascaded, w)
+        cascaded = with_cost_weights(cascaded, **w)
     return CascadedNlp(model, terrain, cascaded)
 
 

@@ -415,13 +415,19 @@ class CascadedNlp(FootholdRestriction):
         return out
 
 
-def with_swing_midpoint(settings: CascadedSettings | None, weight: float) -> CascadedSettings:
-    """``settings`` (None: the defaults) with the whole-body cost's between-knot swing
-    clearance at ``weight`` (`CostWeights.swing_midpoint`)."""
+def with_cost_weights(settings: CascadedSettings | None, **weights) -> CascadedSettings:
+    """``settings`` (None: the defaults) with the whole-body `CostWeights` named replaced."""
     base = settings or CascadedSettings()
     wb = base.whole_body
-    weights = dataclasses.replace(wb.weights, swing_midpoint=float(weight))
-    return dataclasses.replace(base, whole_body=dataclasses.replace(wb, weights=weights))
+    w = dataclasses.replace(wb.weights, **{k: float(v) for k, v in weights.items()})
+    return dataclasses.replace(base, whole_body=dataclasses.replace(wb, weights=w))
 
 
-__all__ = ["CascadedNlp", "CascadedSettings", "CascadedPlan", "stance_of", "with_swing_midpoint"]
+def with_swing_midpoint(settings: CascadedSettings | None, weight: float) -> CascadedSettings:
+    """``settings`` with the between-knot swing clearance at ``weight``
+    (`CostWeights.swing_midpoint`)."""
+    return with_cost_weights(settings, swing_midpoint=weight)
+
+
+__all__ = ["CascadedNlp", "CascadedSettings", "CascadedPlan", "stance_of", "with_cost_weights",
+           "with_swing_midpoint"]

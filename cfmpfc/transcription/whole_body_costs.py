@@ -32,6 +32,13 @@ Gauss-Newton Hessian R'R is exact for them.
   weight is 0 (the default) the rows have no columns at all: the thesis problem,
   unchanged. Off by default because it helps the blocks course past its 30 cm step up
   but made the beam fall (README, "CF-MPFC in closed loop").
+- one more not in 8.16: the tarsi's clearance (``CostWeights.swing_shank``, 0 = the thesis
+  cost) at every knot, both legs, ``|max(0, SHANK_CLEARANCE - phi)|^2`` at three points on
+  each tarsus capsule's axis. The toe and heel points do not see the tarsus, which slopes
+  up and back from the foot: stepping down a 27 cm stair tread, with the heel 7-9 cm past
+  the edge, the swing or stance tarsus met the edge. While the weight is 0 (the default)
+  the rows do not exist (the layout of the thesis problem and of the generated C solver).
+  At 4000 the stairs were reached from 2 of 7 starts against 1 of 6 without (README).
 """
 from __future__ import annotations
 
@@ -42,6 +49,32 @@ from cfmpfc.models.symbolic import quat_conj_mul, quat_log
 from cfmpfc.transcription.reference import base_path, clearance_profile
 from cfmpfc.transcription.whole_body_layout import (D2_TO_PIN, D2V_TO_PIN, KIN_ROWS, POS0, VEL0,
                                                     family_pattern)
+
+
+# two points on each tarsus capsule's axis [m, in the tarsus frame]: MuJoCo's capsule runs
+# along x from 0.00 to 0.38 at y = -0.032 with radius 0.041 (cfmpfc.sim.mjcf)
+SHANK_POINTS = ((0.18, -0.032, -0.002), (0.28, -0.032, -0.002), (0.377, -0.032, -0.002))
+N_SHANK = 2 * len(SHANK_POINTS)                 # per knot, left then right
+SHANK_CLEARANCE = 0.04      # of the axis from the walker's grown terrain (3 cm): 7 cm in all
+_SHANK_FUNCTIONS: dict = {}
+
+
+def shank_function(cassie):
+    """CasADi q -> (positions (3 N_SHANK,), their derivative along the tangent (3 N_SHANK,
+    nv)) of ``SHANK_POINTS`` on the left, then the right tarsus (built once per model)."""
+    key = id(cassie.model)
+    if key not in _SHANK_FUNCTIONS:
+        from cfmpfc.models.symbolic import SymbolicModel
+        sym = SymbolicModel(cassie.model)
+        q = ca.SX.sym("q", sym.nq)
+        pts = []
+        for side in ("left", "right"):
+            R, p = sym.frame_placement(q, f"{side}_tarsus")
+            pts += [p + R @ ca.DM(list(x)) for x in SHANK_POINTS]
+        pos = ca.vertcat(*pts)
+        J = ca.jacobian(pos, q) @ ca.sparsify(sym.velocity_map(q))
+        _SHANK_FUNCTIONS[key] = ca.Function("shank", [q], [pos, J], {"cse": True})
+    return _SHANK_FUNCTIONS[key]
 
 
 def cost_expression():
@@ -98,6 +131,20 @@ class CostTerms:
               for e in ends]
         self.r_swing_mid = res.add(4 * (K - 1), np.concatenate(rr or [np.zeros(0, int)]),
                                    np.concatenate(rc or [np.zeros(0, int)]))
+        # tarsus clearance at knots 1..K: rows only while it weighs something
+        self._shank_on = self.settings.weights.swing_shank > 0
+        if self._shank_on:
+            f = shank_function(self.cassie)
+            self._shank = f.map(K)
+            jr, jc = f.sparsity_out(1).get_triplet()
+            jr, jc = np.asarray(jr), np.asarray(jc)
+            n = N_SHANK
+            cols = [np.unique(jc[(jr >= 3 * i) & (jr < 3 * i + 3)]) for i in range(n)]
+            rr = [np.full(len(cols[i]), n * j + i) for j in range(K) for i in range(n)]
+            rc = [L.DQ[j + 1][cols[i]] for j in range(K) for i in range(n)]
+            self.r_shank = res.add(n * K, np.concatenate(rr), np.concatenate(rc))
+            self._shank_gather = np.concatenate([(n * j + i) * nv + cols[i]
+                                                 for j in range(K) for i in range(n)])
         # gather index: ((4 (j - 1) + point) * 2 + end) * 2 nv + column of [dq; dv]
         self._mid_gather = np.concatenate([((4 * (j - 1) + i) * 2 + e) * 2 * nv + mid_cols[i]
                                            for j in range(1, K) for i in range(4) for e in ends]
@@ -168,6 +215,7 @@ class CostTerms:
         self._s_mid = np.where(~np.isnan(frac)[:, [0, 0, 1, 1]],
                                np.sqrt(2 * h[1:, None] * alpha[:, None] * w.swing_midpoint), 0.0)
         self._mid_on = bool(self._s_mid.any())
+        self._s_shank = np.repeat(np.sqrt(2 * wk[1:] * w.swing_shank), N_SHANK)
         # touchdown target: half a stride ahead of the pelvis path, at the nominal width
         td = contact[1:, [0, 2]] & ~contact[:-1, [0, 2]]                  # (K, 2) feet
         stride = np.array(s.velocity) * (s.gait.t_ss + s.gait.t_ds) / 2
@@ -199,6 +247,8 @@ class CostTerms:
         self._sep = np.where(hinge[:, None] > 0, self._s_sep, 0.0)            # (K, foot)
         rf[:, :, 1] = np.where(self._s_sep > 0, self._sep * hinge[:, None], rf[:, :, 1])
         r[self.r_foot[0]] = rf.ravel()
+        if self._shank_on:
+            self._shank_evaluate(Q, out, derivatives)
         if not derivatives:
             self._midpoint_evaluate(pos, kin_values, kin_jac, None, out, False)
             return
@@ -215,6 +265,19 @@ class CostTerms:
         Jsep = -self._sep[..., None] * (Jm[:, 0, 1] - Jm[:, 1, 1])[:, None, :]
         Jf[:, :, 1] = np.where(self._s_sep[..., None] > 0, Jsep, Jf[:, :, 1])
         R[self.r_foot[1]] = Jf.reshape(K * 4, nv).ravel()[self._foot_gather]
+
+    def _shank_evaluate(self, Q, out, derivatives: bool) -> None:
+        """The tarsus clearance rows (knots 1..K, N_SHANK points each)."""
+        K, nv, n = self.K, self.nv, N_SHANK
+        P, J = self._shank(np.asarray(Q)[:, 1:])
+        phi, grad = self.terrain.distance(np.asarray(P).T.reshape(K * n, 3))
+        psi = SHANK_CLEARANCE - phi
+        sk = self._s_shank * (psi > 0)
+        out.r[self.r_shank[0]] = sk * psi
+        if derivatives:
+            Jp = np.asarray(J).reshape(3 * n, K, nv).transpose(1, 0, 2).reshape(K * n, 3, nv)
+            rows = -(sk[:, None] * np.einsum("pa,pav->pv", grad, Jp))
+            out.R[self.r_shank[1]] = rows.ravel()[self._shank_gather]
 
     def _midpoint_evaluate(self, pos, kin_values, kin_jac, Jp, out, derivatives: bool) -> None:
         """The between-knot clearance rows; zero, and nothing computed, while they weigh

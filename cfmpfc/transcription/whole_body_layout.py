@@ -55,12 +55,13 @@ class CostWeights:
     foothold: float = 0.0           # touchdown target (not in 8.15; see WholeBodyNlp)
     separation: float = 1e4         # swing foot's lateral gap to the stance foot (not in 8.15)
     swing_midpoint: float = 0.0     # clearance between knots (not in 8.16; 0 = the thesis cost)
+    swing_shank: float = 0.0        # clearance of the tarsi (not in 8.16; 0 = the thesis cost)
 
     def __post_init__(self):
         for name, n in (("q", 19), ("quat", 3), ("v", 18), ("lam", 14), ("u", 10),
                         ("q_T", 19), ("quat_T", 3), ("v_T", 18)):
             object.__setattr__(self, name, _weights(f"CostWeights.{name}", getattr(self, name), n))
-        for name in ("swing", "foothold", "separation", "swing_midpoint"):
+        for name in ("swing", "foothold", "separation", "swing_midpoint", "swing_shank"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
                 raise ValueError(f"CostWeights.{name}: expected >= 0, got {v!r}")

@@ -237,6 +237,10 @@ def test_library_for_another_problem_or_version_is_refused(cassie, settings, lib
     assert not s.lib.cfm_create(s.version + 1, None, None, ctypes.byref(err), msg, 256)
     assert err.value == 1 and b"API version" in msg.value
     s.close()
+    from cfmpfc.transcription.cascaded import with_cost_weights
+    shank = CascadedNlp(cassie, T.flat(), with_cost_weights(settings, swing_shank=100.0))
+    with pytest.raises(ValueError, match="swing_shank"):     # rows the C solver does not have
+        CfMpfc(shank, CfmpfcSettings(backend="c", c_library=library))
     with pytest.raises(ValueError, match="c_library"):
         CfmpfcSettings(backend="c", c_library=3)
     with pytest.raises(ValueError, match="no C solver package"):

@@ -389,3 +389,82 @@ def test_swing_foot_keeps_its_lateral_gap_from_the_stance_foot(nlp, cassie):
         nlp.evaluate(nlp.retract(z, -e), minus, False)
         Rf[:, c] = (plus.r[rows] - minus.r[rows]) / (2 * eps)
     assert np.abs(R[rows] - Rf).max() <= 1e-6 * max(1.0, np.abs(Rf).max())
+
+
+def test_tarsus_clearance_rows_from_pinocchio_and_their_jacobian(cassie, settings, functions):
+    """CostWeights.swing_shank: at knots 1..K, N_SHANK rows per knot, sqrt(2 w_k W) max(0,
+    SHANK_CLEARANCE - phi) at SHANK_POINTS on each tarsus placed by Pinocchio (oMf), phi
+    the terrain's signed distance; the Jacobian equals central differences; at weight 0
+    the rows do not exist (the default layout)."""
+    from cfmpfc.transcription.reference import TerrainDistance
+    from cfmpfc.transcription.whole_body_costs import N_SHANK, SHANK_CLEARANCE, SHANK_POINTS
+    # a slab ahead of the feet, its top 1.4 cm under the tarsi's lower points as they pass
+    ledge = Terrain("ledge", (Box([1.0, 0.0, -0.5], [4.0, 2.0, 1.0]),
+                              Box([0.33, 0.0, -0.39], [0.54, 2.0, 1.0])), goal_x=2.0, margin=0.04)
+    W = 4000.0
+    on = dataclasses.replace(settings, weights=dataclasses.replace(settings.weights,
+                                                                   swing_shank=W))
+    nlp = WholeBodyNlp(cassie, ledge, on, functions)
+    plain = WholeBodyNlp(cassie, ledge, settings, functions)
+    assert nlp.structure.n_res == plain.structure.n_res + N_SHANK * nlp.K
+    assert not hasattr(plain, "r_shank")
+    standing_start(nlp, t=0.3)
+    z = nlp.reference_guess()
+    K, s = nlp.K, nlp.structure
+    Q = z[nlp.zs[0]].reshape(K + 1, cassie.nq)
+    vals = NlpValues.allocate(s)
+    nlp.evaluate(z, vals, True)
+    model, data = cassie.model, cassie.model.createData()
+    td = TerrainDistance(ledge)
+    wk = np.r_[nlp.h[0] / 2, (nlp.h[:-1] + nlp.h[1:]) / 2, nlp.h[-1] / 2]
+    got = vals.r[nlp.r_shank[0]].reshape(K, N_SHANK)
+    for j in range(K):
+        pin.framesForwardKinematics(model, data, Q[j + 1])
+        pts = [data.oMf[model.getFrameId(f"{side}_tarsus")].act(np.array(p))
+               for side in ("left", "right") for p in SHANK_POINTS]
+        phi = td.distance(np.array(pts))[0]
+        want = np.sqrt(2 * wk[j + 1] * W) * np.maximum(0.0, SHANK_CLEARANCE - phi)
+        assert got[j] == pytest.approx(want, rel=1e-9, abs=1e-12), j
+    assert np.count_nonzero(got) >= 4                   # the ledge reaches the lower points
+    R, _ = dense(s, vals)
+    rows = np.arange(s.n_res)[nlp.r_shank[0]][got.ravel() > 0]
+    plus, minus = NlpValues.allocate(s), NlpValues.allocate(s)
+    eps = 1e-6
+    Rf = np.zeros((len(rows), s.n_step))
+    for c in range(s.n_step):
+        e = np.zeros(s.n_step)
+        e[c] = eps
+        nlp.evaluate(nlp.retract(z, e), plus, False)
+        nlp.evaluate(nlp.retract(z, -e), minus, False)
+        Rf[:, c] = (plus.r[rows] - minus.r[rows]) / (2 * eps)
+    assert np.abs(R[rows] - Rf).max() <= 1e-6 * max(1.0, np.abs(Rf).max())
+
+
+def test_tarsus_points_lie_on_the_simulated_tarsus_capsule_axis(cassie):
+    """SHANK_POINTS against MuJoCo's own geometry: on the axis of each tarsus capsule, in
+    a standing pose and in a bent one."""
+    mujoco = pytest.importorskip("mujoco")
+    from cfmpfc.sim.mujoco_cassie import CassieSim, pinocchio_to_mujoco
+    from cfmpfc.transcription.whole_body_costs import SHANK_POINTS
+    sim = CassieSim(cassie, flat())
+    m, d = sim.model, sim.data
+    model, data = cassie.model, cassie.model.createData()
+    q0 = cassie.nominal_configuration(stance_width=0.2, pelvis_height=0.95)
+    bent = q0.copy()
+    for side in ("left", "right"):
+        bent[cassie.q_index(f"{side}_hip_pitch")] += 0.3
+        bent[cassie.q_index(f"{side}_knee")] -= 0.3
+    for q in (q0, bent):
+        d.qpos[:], _ = pinocchio_to_mujoco(q, np.zeros(cassie.nv))
+        mujoco.mj_forward(m, d)
+        pin.framesForwardKinematics(model, data, q)
+        for side in ("left", "right"):
+            body = m.body(f"{side}_tarsus").id
+            (g,) = [g for g in range(m.ngeom) if m.geom_bodyid[g] == body
+                    and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE]
+            c, axis, half = d.geom_xpos[g], d.geom_xmat[g].reshape(3, 3)[:, 2], m.geom_size[g][1]
+            for p in SHANK_POINTS:
+                x = data.oMf[model.getFrameId(f"{side}_tarsus")].act(np.array(p))
+                t = float(np.dot(x - c, axis))
+                assert abs(t) <= half + 1e-3                       # within the capsule's length
+                assert np.linalg.norm(x - c - t * axis) < 0.005    # on its axis
