@@ -23,7 +23,8 @@ JSON (--json PATH): the fields of `sim mpfc` ({"terrain", "seed", "success", "re
 "real_time_factor", "osc_us", "mpfc_ms"}; here "osc_us" is the PD + feedforward cycle and
 "mpfc_ms" the CF-MPFC tick) plus "timing", "solve_ms": {"mean", "p99", "max"},
 "planner_hz", "touchdown_error_m": {"mean", "max"}, "min_clearance_m", "max_step_m",
-"iterations" (SQP iterations per tick), "swing_midpoint" (the between-knot clearance weight).
+"iterations" (SQP iterations per tick), "swing_midpoint" (the between-knot clearance weight),
+"swing_shank" (the tarsus clearance weight).
 """
 from __future__ import annotations
 
@@ -270,6 +271,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "terrain with 10 cm or more of height change, else 0, and 0 with "
                         "--backend c, whose committed package is generated without it; "
                         "0: off; 4000 = Q_psi)")
+    p.add_argument("--swing-shank", type=float, default=0.0, metavar="W",
+                   help="weight of the tarsus clearance (CostWeights.swing_shank, not in the "
+                        "thesis; default 0: off; not with --backend c)")
     p.add_argument("--springs", action="store_true", help="simulate the leaf springs")
     p.add_argument("--lateral-gain", type=float, default=None, metavar="G",
                    help=f"the operator's lateral velocity per metre off the course's line "
@@ -316,7 +320,13 @@ def main(args: argparse.Namespace) -> int:
         if args.swing_midpoint is not None and not (np.isfinite(args.swing_midpoint)
                                                     and args.swing_midpoint >= 0):
             raise ValueError(f"--swing-midpoint: expected a weight >= 0, got {args.swing_midpoint}")
-        walker = walker_settings(args.swing_midpoint, args.backend, iterations=args.iterations)
+        if not (np.isfinite(args.swing_shank) and args.swing_shank >= 0):
+            raise ValueError(f"--swing-shank: expected a weight >= 0, got {args.swing_shank}")
+        if args.swing_shank and args.backend == "c":
+            raise ValueError("--swing-shank with --backend c: the C solver has no tarsus "
+                             "clearance rows")
+        walker = walker_settings(args.swing_midpoint, args.backend, iterations=args.iterations,
+                                 swing_shank=args.swing_shank)
         args.swing_midpoint = midpoint_weight(scene.terrain, walker)
         if args.swing_midpoint and args.backend == "c":
             raise ValueError("--swing-midpoint with --backend c: the committed C package is "
@@ -332,6 +342,7 @@ def main(args: argparse.Namespace) -> int:
           f"{args.iterations} SQP iteration{'s' if args.iterations > 1 else ''} per tick, "
           f"timing {args.timing}, "
           + (f"between-knot clearance {args.swing_midpoint:g}, " if args.swing_midpoint else "")
+          + (f"tarsus clearance {args.swing_shank:g}, " if args.swing_shank else "")
           + f"{'spring' if args.springs else 'fixed-spring'} plant; operator lateral hold "
           f"{scene.lateral_gain:g} 1/s")
     source = None
@@ -352,6 +363,7 @@ def main(args: argparse.Namespace) -> int:
     out = result_json(scene, record, loop, args.timing)
     out["iterations"] = args.iterations
     out["swing_midpoint"] = args.swing_midpoint
+    out["swing_shank"] = args.swing_shank
     detail = record.meta.get("detail")
     print(f"result: {'SUCCESS' if out['success'] else 'FAILED'} ({out['reason']}"
           f"{': ' + detail if detail else ''})")

@@ -15,7 +15,7 @@ from cfmpfc.sim.runner import FALL_REASONS, Faults, Push
 SIM_KEYS = {"terrain", "seed", "success", "reason", "sim_s", "distance_m", "mean_speed",
             "command", "footsteps", "footsteps_on_footholds", "real_time_factor", "osc_us",
             "mpfc_ms", "timing", "solve_ms", "planner_hz", "touchdown_error_m",
-            "min_clearance_m", "max_step_m", "iterations", "swing_midpoint"}
+            "min_clearance_m", "max_step_m", "iterations", "swing_midpoint", "swing_shank"}
 
 
 @pytest.mark.slow
@@ -73,6 +73,10 @@ def test_sim_cfmpfc_bad_arguments(tmp_path, capsys):
     assert "--springs" in capsys.readouterr().out
     assert main(["sim", "cfmpfc", "--iterations", "0", "--no-progress"]) == 2
     assert "--iterations" in capsys.readouterr().out
+    for extra in (["--swing-shank", "-1"], ["--swing-shank", "nan"],
+                  ["--swing-shank", "100", "--backend", "c"]):
+        assert main(["sim", "cfmpfc", *extra, "--no-progress"]) == 2
+        assert "--swing-shank" in capsys.readouterr().out
 
 
 @pytest.mark.slow
