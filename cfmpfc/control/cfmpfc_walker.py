@@ -85,7 +85,7 @@ class CfmpfcWalkerSettings:
     swing_midpoint: float = 1000.0          # the planner's CostWeights.swing_midpoint (0: off)
     swing_midpoint_rise: float = 0.10       # ... on a terrain whose surfaces differ this much
     swing_shank: float = 0.0                # the planner's CostWeights.swing_shank (0: off;
-                                            # stairs 2 of 7 starts at 4000, 1 of 6 without)
+                                            # stairs 3 of 12 starts at 4000, 1 of 12 without)
     start_sway_s: float = 0.4               # gait initiation sway before walking [s]
     max_expired_s: float = 0.2
     max_bad_s: float = 0.02

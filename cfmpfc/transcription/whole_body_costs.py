@@ -38,7 +38,7 @@ Gauss-Newton Hessian R'R is exact for them.
   up and back from the foot: stepping down a 27 cm stair tread, with the heel 7-9 cm past
   the edge, the swing or stance tarsus met the edge. While the weight is 0 (the default)
   the rows do not exist (the layout of the thesis problem and of the generated C solver).
-  At 4000 the stairs were reached from 2 of 7 starts against 1 of 6 without (README).
+  At 4000 the stairs were reached from 3 of 12 starts against 1 of 12 without (README).
 """
 from __future__ import annotations
 
