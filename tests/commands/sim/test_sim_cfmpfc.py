@@ -111,7 +111,7 @@ def _walked(record, loop):
 # only (README, "CF-MPFC in closed loop"), and not on plan: one touchdown 22.6 cm from
 # it, one off the eroded footholds; stone seed 1 reaches its goal with every touchdown on
 # its stone but one 6.0 cm from the plan; the stairs reach their goal from this start,
-# one touchdown 32 cm from its plan, and from 1 of 6 starts. Strict expected failures: a
+# one touchdown 32 cm from its plan, and from 1 of 12 starts. Strict expected failures: a
 # fix turns them into XPASS, which fails the suite until the mark is removed.
 UNMET = pytest.mark.xfail(reason="issue 11 target not met yet (see comment)", strict=True)
 
@@ -155,7 +155,7 @@ def test_beam():
 @UNMET
 def test_stairs():
     """27 x 15 cm stairs up and down at the thesis's 0.375 m/s: from this start the goal is
-    reached, but a touchdown lands 32 cm from its plan; from 5 of 6 starts 3 mm apart it
+    reached, but a touchdown lands 32 cm from its plan; from 11 of 12 starts 3 mm apart it
     falls (README, "CF-MPFC in closed loop")."""
     record, loop, _ = run_cfmpfc(cfmpfc_scene("stairs"), "ideal")
     _walked(record, loop)
