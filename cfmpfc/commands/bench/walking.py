@@ -68,11 +68,12 @@ TABLE_FIELDS = STONE_FIELDS + (BUDGET, TRUST)  # what the table groups by (BUDGE
 
 def trial_spec(terrain: str, seed: int | None = None, seconds: float | None = None,
                controller: str = "mpfc", timing: str = "ideal", start_dx: float = 0.0,
-               swing_midpoint: float | None = None) -> dict:
+               swing_midpoint: float | None = None, swing_shank: float = 0.0) -> dict:
     """A run as a plain dict: everything its outcome depends on (``start_dx``, the start
     pose's x shift of a robustness trial, and ``swing_midpoint``, CF-MPFC's between-knot
     clearance weight on every terrain, only when given: None walks the walker's default,
-    `cfmpfc_walker.midpoint_weight`)."""
+    `cfmpfc_walker.midpoint_weight`; ``swing_shank``, its tarsus clearance weight, only
+    when not 0, so a run keeps the spec and results-file key it had before it existed)."""
     spec = {"terrain": terrain, "seed": None if seed is None else int(seed),
             "seconds": None if seconds is None else float(seconds),
             "controller": controller, "timing": timing}
@@ -84,6 +85,12 @@ def trial_spec(terrain: str, seed: int | None = None, seconds: float | None = No
         if not (math.isfinite(swing_midpoint) and swing_midpoint >= 0):
             raise ValueError(f"swing_midpoint: expected a weight >= 0, got {swing_midpoint!r}")
         spec["swing_midpoint"] = float(swing_midpoint)
+    if swing_shank:
+        if controller != "cfmpfc":
+            raise ValueError(f"swing_shank: a CF-MPFC weight, got controller {controller!r}")
+        if not (math.isfinite(swing_shank) and swing_shank > 0):
+            raise ValueError(f"swing_shank: expected a weight >= 0, got {swing_shank!r}")
+        spec["swing_shank"] = float(swing_shank)
     return spec
 
 
@@ -137,7 +144,8 @@ def run_trial(spec: dict) -> dict:
         from cfmpfc.commands.sim import cfmpfc as cf
         scene = cf.cfmpfc_scene(spec["terrain"], spec["seed"] or 0, None, spec["seconds"])
         from cfmpfc.control.cfmpfc_walker import walker_settings
-        walker = walker_settings(spec.get("swing_midpoint"))
+        walker = walker_settings(spec.get("swing_midpoint"),
+                                 swing_shank=spec.get("swing_shank", 0.0))
         record, loop, _ = cf.run_cfmpfc(scene, spec["timing"], start_offset=offset,
                                         walker_settings=walker)
         out = cf.result_json(scene, record, loop, spec["timing"])
@@ -151,7 +159,8 @@ def run_trial(spec: dict) -> dict:
 
 def specs_for(trials: int, seed: int, seconds: float | None, controller: str,
               timing: str, starts: int = 1, start_step: float = 0.001,
-              scenes=None, swing_midpoint: float | None = None) -> list[dict]:
+              scenes=None, swing_midpoint: float | None = None,
+              swing_shank: float = 0.0) -> list[dict]:
     """Every scene (or those of ``scenes``), then ``trials`` stone fields; each from
     ``starts`` start poses, shifted by 0, ``start_step``, 2 ``start_step``, ... in x (a walk
     is a chaotic system: one start is one sample of its outcome)."""
@@ -162,7 +171,8 @@ def specs_for(trials: int, seed: int, seconds: float | None, controller: str,
         raise ValueError(f"--scenes: expected some of {', '.join(own)} for {controller}, got "
                          f"{', '.join(scenes)}")
     runs = [(name, None) for name in scenes] + [("stones", seed + k) for k in range(trials)]
-    return [trial_spec(name, sd, seconds, controller, timing, k * start_step, swing_midpoint)
+    return [trial_spec(name, sd, seconds, controller, timing, k * start_step, swing_midpoint,
+                       swing_shank)
             for k in range(starts) for name, sd in runs]
 
 
@@ -198,6 +208,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="--controller cfmpfc: the between-knot swing clearance weight on every "
                         "terrain, as in `sim cfmpfc --swing-midpoint` (default: the walker's, "
                         "1000 where the terrain has 10 cm or more of height change; 0: off)")
+    p.add_argument("--swing-shank", type=float, default=0.0, metavar="W",
+                   help="--controller cfmpfc: the tarsus clearance weight, as in `sim cfmpfc "
+                        "--swing-shank` (default 0: off)")
     add_sweep_arguments(p, "out/sweeps/walking.jsonl")
     p.add_argument("--json", default=None, metavar="PATH", help="write the runs as JSON")
     g = p.add_argument_group("--sweep stones (success rates; --trials fields per combination)")
@@ -232,7 +245,8 @@ def main(args: argparse.Namespace) -> int:
         return 2
     try:
         specs = specs_for(args.trials, args.seed, args.seconds, args.controller, args.timing,
-                          args.starts, args.start_step, args.scenes, args.swing_midpoint)
+                          args.starts, args.start_step, args.scenes, args.swing_midpoint,
+                          args.swing_shank)
     except ValueError as exc:
         print(f"cfmpfc bench walking: {exc}")
         return 2

@@ -180,6 +180,15 @@ def test_the_between_knot_clearance_reaches_the_planner_and_keeps_old_keys(tmp_p
     assert main(["sim", "cfmpfc", "--swing-midpoint", "-2", "--no-progress",
                  "--out", str(tmp_path)]) == 2
     assert "--swing-midpoint" in capsys.readouterr().out
+    # the tarsus clearance: in the spec only when on; into the planner's weights
+    shank = specs_for(0, 0, None, "cfmpfc", "ideal", scenes=["blocks"], swing_shank=4000.0)
+    assert "swing_shank" not in plain[0] and shank[0] == {**plain[0], "swing_shank": 4000.0}
+    for bad in (dict(controller="mpfc", swing_shank=1.0), dict(swing_shank=-1.0)):
+        with pytest.raises(ValueError, match="swing_shank"):
+            trial_spec("blocks", **{"controller": "cfmpfc", **bad})
+    w = make_walker(T.flat(), cassie, walker=walker_settings(swing_shank=4000.0))
+    assert w.planner.nlp.wb.settings.weights.swing_shank == 4000.0
+    assert walker_settings(backend="c", swing_shank=4000.0).swing_shank == 0.0
     assert main(["sim", "cfmpfc", "--swing-midpoint", "4000", "--backend", "c", "--no-progress",
                  "--out", str(tmp_path)]) == 2
     assert "committed C package" in capsys.readouterr().out
