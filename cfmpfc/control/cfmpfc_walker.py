@@ -165,8 +165,6 @@ def walker_settings(swing_midpoint: float | None = None, backend: str = "hpipm",
         kw.update(swing_midpoint=swing_midpoint, swing_midpoint_rise=0.0)
     elif backend == "c":
         kw["swing_midpoint"] = 0.0
-    if backend == "c":
-        kw["swing_shank"] = 0.0             # rows the C solver does not have
     return CfmpfcWalkerSettings(**kw)
 
 
@@ -258,17 +256,16 @@ def grown_clearance_query(terrain, margin: float, behind: float = 0.0,
     c, sn = np.asarray(terrain.cos, float), np.asarray(terrain.sin, float)
     grow = np.full(len(out.half), float(behind))
     if behind_drop > 0:
-        reach = np.asarray(half, float)[:, 0] + margin + behind + behind_drop / 2
-        beyond = np.column_stack([terrain.center[:, 0] + c * reach,       # the strip's middle
-                                  terrain.center[:, 1] + sn * reach, terrain.top])
-        dropped = terrain.height_under(beyond) <= terrain.top - drop
-        step = np.full(len(half), float(behind_drop))
+        hx = np.asarray(half, float)[:, 0]
+
+        def height_at(r):             # the surface r from each box's centre along its x axis
+            return terrain.height_under(np.column_stack(
+                [terrain.center[:, 0] + c * r, terrain.center[:, 1] + sn * r, terrain.top]))
+        dropped = height_at(hx + margin + behind + behind_drop / 2) <= terrain.top - drop
+        step = np.full(len(hx), float(behind_drop))
         if behind_tread is not None and behind_tread < behind_drop:
-            hx = np.asarray(half, float)[:, 0]
-            near, far = (np.column_stack([terrain.center[:, 0] + c * r, terrain.center[:, 1] + sn * r,
-                                          terrain.top]) for r in (hx + 0.02, hx + tread))
-            h_near = terrain.height_under(near)
-            shallow = (h_near <= terrain.top - drop) & (np.abs(terrain.height_under(far) - h_near) >= 0.03)
+            near = height_at(hx + 0.02)
+            shallow = (near <= terrain.top - drop) & (np.abs(height_at(hx + tread) - near) >= 0.03)
             step = np.where(shallow, float(behind_tread), step)
         grow += np.where(dropped, step, 0.0)
     if grow.any():

@@ -62,7 +62,7 @@ _SHANK_FUNCTIONS: dict = {}
 def shank_function(cassie):
     """CasADi q -> (positions (3 N_SHANK,), their derivative along the tangent (3 N_SHANK,
     nv)) of ``SHANK_POINTS`` on the left, then the right tarsus (built once per model)."""
-    key = id(cassie.model)
+    key = id(cassie.model)        # the entry holds the model: its id is not reused
     if key not in _SHANK_FUNCTIONS:
         from cfmpfc.models.symbolic import SymbolicModel
         sym = SymbolicModel(cassie.model)
@@ -73,8 +73,8 @@ def shank_function(cassie):
             pts += [p + R @ ca.DM(list(x)) for x in SHANK_POINTS]
         pos = ca.vertcat(*pts)
         J = ca.jacobian(pos, q) @ ca.sparsify(sym.velocity_map(q))
-        _SHANK_FUNCTIONS[key] = ca.Function("shank", [q], [pos, J], {"cse": True})
-    return _SHANK_FUNCTIONS[key]
+        _SHANK_FUNCTIONS[key] = (cassie.model, ca.Function("shank", [q], [pos, J], {"cse": True}))
+    return _SHANK_FUNCTIONS[key][1]
 
 
 def cost_expression():

@@ -64,6 +64,20 @@ def dense(structure, vals):
     return R, C
 
 
+def central_differences(nlp, z, rows, eps=1e-6):
+    """(len(rows), n_step): the residual rows' derivative along each step direction."""
+    s = nlp.structure
+    plus, minus = NlpValues.allocate(s), NlpValues.allocate(s)
+    out = np.zeros((len(rows), s.n_step))
+    for c in range(s.n_step):
+        e = np.zeros(s.n_step)
+        e[c] = eps
+        nlp.evaluate(nlp.retract(z, e), plus, False)
+        nlp.evaluate(nlp.retract(z, -e), minus, False)
+        out[:, c] = (plus.r[rows] - minus.r[rows]) / (2 * eps)
+    return out
+
+
 def test_settings_validate_and_name_the_field():
     for kw, field in (({"knots": 1}, "knots"), ({"torque_knots": 40}, "torque_knots"),
                       ({"mu": -0.1}, "mu"), ({"swing_decay": 1.5}, "swing_decay"),
@@ -379,15 +393,7 @@ def test_swing_foot_keeps_its_lateral_gap_from_the_stance_foot(nlp, cassie):
     assert active >= 3                                           # the test exercises the hinge
     R, _ = dense(s, vals)
     rows = np.arange(s.n_res)[nlp.r_foot[0]].reshape(K, 2, 2)[:, :, 1][swinging]
-    plus, minus = NlpValues.allocate(s), NlpValues.allocate(s)
-    eps = 1e-6
-    Rf = np.zeros((len(rows), s.n_step))
-    for c in range(s.n_step):
-        e = np.zeros(s.n_step)
-        e[c] = eps
-        nlp.evaluate(nlp.retract(z, e), plus, False)
-        nlp.evaluate(nlp.retract(z, -e), minus, False)
-        Rf[:, c] = (plus.r[rows] - minus.r[rows]) / (2 * eps)
+    Rf = central_differences(nlp, z, rows)
     assert np.abs(R[rows] - Rf).max() <= 1e-6 * max(1.0, np.abs(Rf).max())
 
 
@@ -428,15 +434,7 @@ def test_tarsus_clearance_rows_from_pinocchio_and_their_jacobian(cassie, setting
     assert np.count_nonzero(got) >= 4                   # the ledge reaches the lower points
     R, _ = dense(s, vals)
     rows = np.arange(s.n_res)[nlp.r_shank[0]][got.ravel() > 0]
-    plus, minus = NlpValues.allocate(s), NlpValues.allocate(s)
-    eps = 1e-6
-    Rf = np.zeros((len(rows), s.n_step))
-    for c in range(s.n_step):
-        e = np.zeros(s.n_step)
-        e[c] = eps
-        nlp.evaluate(nlp.retract(z, e), plus, False)
-        nlp.evaluate(nlp.retract(z, -e), minus, False)
-        Rf[:, c] = (plus.r[rows] - minus.r[rows]) / (2 * eps)
+    Rf = central_differences(nlp, z, rows)
     assert np.abs(R[rows] - Rf).max() <= 1e-6 * max(1.0, np.abs(Rf).max())
 
 

@@ -188,7 +188,9 @@ def test_the_between_knot_clearance_reaches_the_planner_and_keeps_old_keys(tmp_p
             trial_spec("blocks", **{"controller": "cfmpfc", **bad})
     w = make_walker(T.flat(), cassie, walker=walker_settings(swing_shank=4000.0))
     assert w.planner.nlp.wb.settings.weights.swing_shank == 4000.0
-    assert walker_settings(backend="c", swing_shank=4000.0).swing_shank == 0.0
+    with pytest.raises(ValueError, match="swing_shank"):     # rows the C solver does not have
+        make_walker(T.flat(), cassie, backend="c",
+                    walker=walker_settings(backend="c", swing_shank=4000.0))
     assert main(["sim", "cfmpfc", "--swing-midpoint", "4000", "--backend", "c", "--no-progress",
                  "--out", str(tmp_path)]) == 2
     assert "committed C package" in capsys.readouterr().out
