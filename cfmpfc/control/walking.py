@@ -188,14 +188,14 @@ def heading_footholds(footholds: FootholdSet, R: np.ndarray, riser=(0.0, 0.0), o
     shrinks it prefers, used on a face that keeps ``min_depth`` along x under them (a
     deep stair tread; a shallow one keeps the least); ``nosing`` is for a side whose lower
     neighbour begins within ``contiguous`` (a stair's nosing, not the gap around a
-    stepping stone). A higher neighbour *behind* beyond ``window`` but within ``wide``
-    (a source that leaves wider gaps across a riser than twice its ``margin``: a
-    camera's map) still shrinks the back, as if the riser stood in the middle of the
-    gap, by the riser's shrink less the part of the gap beyond ``margin`` (never below
-    ``open_``): stepping down, the shank needs that clearance (perceived 40 cm stairs: a
-    foot 16 cm below the nosing put the tarsus on it). A riser ahead is left to the open
-    rule there: the perceived edge before it is 12 cm short of it, and the toe's extra
-    shrink stopped the perceived ascent. ``back_per_rise`` makes the preferred back shrink
+    stepping stone). A higher neighbour beyond ``window`` but within ``wide`` (a source
+    that leaves wider gaps across a riser than twice its ``margin``: a camera's map)
+    still shrinks that side, as if the riser stood in the middle of the gap, by the
+    riser's shrink less the part of the gap beyond ``margin`` (never below ``open_``):
+    stepping down, the shank needs that clearance from a riser behind (perceived 40 cm
+    stairs: a foot 16 cm below the nosing put the tarsus on it), and stepping up the toe
+    from one ahead (perceived bricks: a floor edge 9 cm before a 9 cm riser let the
+    sole overhang it, and the rising toe met the brick). ``back_per_rise`` makes the preferred back shrink
     below a riser at least that times the riser's height: a leg stepping down trails its
     shank up and back from the heel, so the clearance it needs from the face grows with
     the drop. ``stair_back`` is the least back shrink below a riser whose higher
@@ -219,7 +219,7 @@ def heading_footholds(footholds: FootholdSet, R: np.ndarray, riser=(0.0, 0.0), o
         up, down, nose = [False, False], [False, False], [False, False]    # (front, back)
         stair = False                 # a contiguous riser behind (a stair's, stepping down)
         rise = [0.0, 0.0]             # the tallest riser on each side
-        far_back = np.inf             # gap to a higher neighbour behind in (window, wide]
+        far = [np.inf, np.inf]        # gap to a higher neighbour in (window, wide]: front, back
         for g, (glo, ghi), gpoly in zip(turned, boxes, polygons):
             if g is f or ghi[1] < lo[1] or glo[1] > hi[1]:
                 continue
@@ -228,8 +228,8 @@ def heading_footholds(footholds: FootholdSet, R: np.ndarray, riser=(0.0, 0.0), o
                 continue
             dz = float(g.height_at(0.5 * (glo[:2] + ghi[:2]))) - z
             for side, gap in enumerate(gaps):
-                if side == 1 and dz >= step and window < gap <= wide:
-                    far_back = min(far_back, gap)   # a riser behind: see the docstring
+                if dz >= step and window < gap <= wide:
+                    far[side] = min(far[side], gap)   # a riser in a wide gap: see the docstring
                 if -0.01 <= gap <= window:
                     up[side] |= dz >= step
                     rise[side] = max(rise[side], dz)
@@ -240,8 +240,9 @@ def heading_footholds(footholds: FootholdSet, R: np.ndarray, riser=(0.0, 0.0), o
         def shrink(riser_, drop_, nosing_):
             out = [riser_[i] if up[i] else nosing_[i] if nose[i] else drop_[i] if down[i]
                    else open_[i] for i in (0, 1)]
-            if not up[1] and np.isfinite(far_back):
-                out[1] = max(out[1], riser_[1] + margin - 0.5 * far_back)
+            for i in (0, 1):
+                if not up[i] and np.isfinite(far[i]):
+                    out[i] = max(out[i], riser_[i] + margin - 0.5 * far[i])
             return out
 
         front, back = shrink(riser, drop, drop)

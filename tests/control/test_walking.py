@@ -159,8 +159,8 @@ def test_heading_footholds_keep_the_riser_clearance_across_a_wide_gap():
     """A camera's map leaves 24 cm across a riser where the builders leave 8 (each tread
     8 cm shorter at both ends here): with ``wide`` the shrunk edge keeps the clearance
     from the riser that the builders' footholds give (riser shrink + margin, the riser in
-    the gap's middle) stepping down (the shank, a riser behind); without it, and on the
-    way up (a riser ahead), that side is an open edge."""
+    the gap's middle), on the way up (the toe, a riser ahead) and stepping down (the
+    shank, a riser behind); without it that side is an open edge."""
     from cfmpfc.terrain import ConvexFoothold
     margin, riser, open_ = 0.04, (0.15, 0.14), (0.04, 0.0)
     stairs = builders.stairs_up_down(depth=0.40, rise=0.15, steps=2, margin=margin)
@@ -179,9 +179,12 @@ def test_heading_footholds_keep_the_riser_clearance_across_a_wide_gap():
     down = 3                                      # the first tread down: a riser behind
     assert heights[down] < heights[2] and heights[up] > heights[0]
     nose = ranges[up][1] + margin
-    assert _x_range_at(exact[up])[1] == pytest.approx(nose - margin - riser[0], abs=2e-3)
-    for out in (wide, plain):                    # a riser ahead: the open rule (docstring)
-        assert _x_range_at(out[up])[1] == pytest.approx(nose - 0.12 - open_[0], abs=2e-3)
+    for out in (exact, wide):                    # a riser ahead
+        assert _x_range_at(out[up])[1] == pytest.approx(nose - margin - riser[0], abs=2e-3)
+    assert _x_range_at(plain[up])[1] == pytest.approx(nose - 0.12 - open_[0], abs=2e-3)
+    # a riser ahead beyond ``wide`` is an open edge again
+    far = heading_footholds(narrow, np.eye(3), wide=0.2, margin=margin, **kw)
+    assert _x_range_at(far[up])[1] == pytest.approx(nose - 0.12 - open_[0], abs=2e-3)
     foot = ranges[down][0] - margin              # the riser behind it
     for out in (exact, wide):
         assert _x_range_at(out[down])[0] == pytest.approx(foot + margin + riser[1], abs=2e-3)

@@ -37,14 +37,12 @@ def test_perceived_35cm_beam_is_crossed(estimation):
 @pytest.mark.slow
 @pytest.mark.parametrize("estimation", [
     pytest.param(False, marks=pytest.mark.xfail(
-        strict=True, reason="issue 14 target not met: from this start a foot lands on the "
-        "landing's far edge stepping down (11.8 s). From six starts 1 mm apart it crosses at "
-        "0 of 6 with the thesis's trust-region rule and at 1 of 6 (this start) with the old "
-        "one (README, 'Perception and estimation in the loop')")),
-    pytest.param(True, marks=pytest.mark.xfail(
-        strict=True, reason="issue 14 target not met yet: on the estimated state the walk "
-        "crosses, but one swing toe stubs the top step's nosing on the way up (t = 5.08 s, "
-        "a touchdown off every tread)")),
+        strict=True, reason="issue 14 target not met: from this start (the suite's pinned "
+        "numerics) the robot tilts on the first tread down (8.6 s). From four starts 1 mm "
+        "apart it crosses at 1 of 4 pinned and 3 of 4 unpinned, against 0 and 1 before a "
+        "riser ahead in a wide gap kept the toe's clearance (README, 'Perception and "
+        "estimation in the loop')")),
+    True,
 ], ids=["true_state", "estimated"])
 def test_perceived_40cm_stairs_are_crossed_up_and_down(estimation):
     """40 x 15 cm stairs, 4 up, a landing, 4 down, on perceived footholds: the perceived
