@@ -47,7 +47,12 @@ bounds and its rows are absent. A stance foot's toe point is active in y and z o
 heel point in x, y and z (the reference controller's choice): the foot is a line, so a
 second x row would be redundant; the toe's x force is fixed at zero with it. Each active
 row has a slack ``eps`` (soft contact, weight 8e4 in simulation). A trailing foot's normal
-forces can be capped (``normal_max``) to unload it over double stance.
+forces can be capped (``normal_max``) to unload it over double stance. With
+``contact_damping`` c > 0 a contact row asks for the point's acceleration -c times its
+velocity instead of zero (Baumgarte's stabilisation of a contact constraint): on a foot
+that holds, the velocity is near zero and nothing changes; on a foot that bounced off at
+touchdown and is called a stance foot, zero acceleration would keep its velocity and let
+it drift, while the damping stops it.
 """
 from __future__ import annotations
 
@@ -97,6 +102,7 @@ class OscSettings:
     limit_horizon: float = 0.03        # s: joint accelerations keep the joints inside their
     limit_margin: float = 0.03         # rad of margin to the limits over this horizon ...
     limit_accel: float = 400.0         # rad/s^2: ... braking at most this hard (feasibility)
+    contact_damping: float = 0.0       # 1/s: a stance point's rows ask vdot = -this * v
     kernels: str = "compiled"          # QP assembly: compiled C or its numpy twin ("numpy")
 
     def __post_init__(self):
@@ -104,7 +110,7 @@ class OscSettings:
             raise ValueError(f"friction: expected a positive number, got {self.friction!r}")
         for name in ("w_soft_contact", "w_input", "w_input_smoothing", "w_lambda", "w_lambda_h",
                      "w_spring_force", "w_accel", "w_ankle", "knee_spring_damping",
-                     "limit_horizon", "limit_margin", "limit_accel"):
+                     "limit_horizon", "limit_margin", "limit_accel", "contact_damping"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"{name}: expected a finite non-negative weight, got {value!r}")
@@ -219,6 +225,14 @@ class OscQp:
                              + self.nq + nv + self.nu + N_POINTS)
             self._ptrs = [self._sett.ctypes.data, self._tasks.ctypes.data, 0]
 
+    def contact_drift(self, kin) -> np.ndarray:
+        """(4, 3) ``Jdot v`` of the contact points, plus ``contact_damping`` times their
+        velocity ``J v`` (see the module docstring)."""
+        c = self.settings.contact_damping
+        if c <= 0:
+            return kin.contact_drift
+        return kin.contact_drift + c * (kin.contact_jac @ kin.v)
+
     def joint_acceleration_bounds(self, q, v):
         """(lo, hi) on the non-spring joints' accelerations (see the module docstring)."""
         s = self.settings
@@ -318,7 +332,7 @@ class OscQp:
             if isinstance(cost, ForceCost):
                 extra += (*np.asarray(cost.coeffs, float).ravel(), cost.target, cost.weight)
                 n_force += 1
-        parts = (kin.M, kin.h, kin.J_h, kin.Jdv_h, kin.contact_jac, kin.contact_drift,
+        parts = (kin.M, kin.h, kin.J_h, kin.Jdv_h, kin.contact_jac, self.contact_drift(kin),
                  kin.R_yaw, kin.contact_pos, kin.q, kin.v, u_prev, caps, extra)
         size = self._x_fixed + len(extra)
         if size > len(self._x):
@@ -384,7 +398,7 @@ class OscQp:
         A[nv + nh:, :nv] = Jc[mode["point"], mode["axis"]]
         beq[:nv] = -kin.h
         beq[nv:nv + nh] = -kin.Jdv_h
-        beq[nv + nh:] = -(kin.contact_drift @ kin.R_yaw)[mode["point"], mode["axis"]]
+        beq[nv + nh:] = -(self.contact_drift(kin) @ kin.R_yaw)[mode["point"], mode["axis"]]
         lb, ub = mode["lb"].copy(), mode["ub"].copy()
         if s.limit_horizon > 0:
             lb[self._limit_v], ub[self._limit_v] = self.joint_acceleration_bounds(kin.q, kin.v)

@@ -5,7 +5,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from cfmpfc.control.osc import (InputCost, OperationalSpaceController, OscSettings,
+from cfmpfc.control.osc import (InputCost, OperationalSpaceController, OscQp, OscSettings,
                                 make_cone_solver, stance_contacts)
 from cfmpfc.control.osc_outputs import (ComOutput, Gains, JointOutput, PelvisOrientationOutput,
                                         RelativeFootOutput, rotation_log, yaw_rotation)
@@ -129,6 +129,28 @@ def test_solution_satisfies_4_28_and_matches_the_conic_reference(cassie, feet):
         assert sol.u == pytest.approx(ref.z[22:32], abs=2e-2 * (1 + np.abs(ref.z[22:32]).max()))
 
 
+@pytest.mark.parametrize("kernels", ["compiled", "numpy"])
+def test_contact_damping_asks_stance_points_to_stop(cassie, kernels):
+    """With contact_damping c the contact rows of 4.28d read J_c vdot + eps =
+    -(Jdot_c v + c J_c v) (Pinocchio's terms, in the pelvis-yaw frame), and with c = 0 the
+    rows are eq. 4.28d itself."""
+    rng = np.random.default_rng(5)
+    q, v, kin, outputs = random_case(cassie, rng)
+    tasks = [o.command(kin) for o in outputs]
+    contacts = stance_contacts((0, 1))
+    M, h, Jh, dh, Jc, ac = independent_terms(cassie, q, v)
+    R = yaw_rotation(kin.pelvis_yaw)
+    for c in (0.0, 25.0):
+        qp = OscQp(cassie, OscSettings(contact_damping=c, kernels=kernels))
+        problem = qp.build(kin, contacts, tasks, np.zeros(cassie.nu))
+        rows = problem.b_eq[cassie.nv + qp.nh:]
+        want = []
+        for pt in contacts:
+            axes = [0, 1, 2] if pt.forward_active else [1, 2]
+            want.extend(-(R.T @ (ac[pt.index] + c * Jc[pt.index] @ v))[axes])
+        assert rows == pytest.approx(np.array(want), abs=1e-8 * (1 + np.abs(want).max()))
+
+
 def test_tasks_are_tracked_when_nothing_conflicts(cassie):
     """With one task, a double stance and no input smoothing, the commanded CoM-height
     acceleration is met (only the tiny regularisations stand in its way)."""
@@ -197,6 +219,8 @@ def test_settings_validate():
         OscSettings(friction=0.0)
     with pytest.raises(ValueError, match="w_soft_contact"):
         OscSettings(w_soft_contact=0.0)
+    with pytest.raises(ValueError, match="contact_damping"):
+        OscSettings(contact_damping=-1.0)
     with pytest.raises(ValueError, match="solver"):
         make_cone_solver("gurobi")
     with pytest.raises(ValueError, match="Gains"):
