@@ -26,6 +26,7 @@ and, with --perception or --estimation, "perception", "estimation" (bools) and "
 from __future__ import annotations
 
 import argparse
+import math
 import pathlib
 
 import numpy as np
@@ -66,17 +67,23 @@ def perceived_source(perception: bool, estimation: bool, seed: int = 0, **settin
 
 def run_scene(scene, controller: str = "mpfc", timing: str = "ideal", progress=None,
               perception: bool = False, estimation: bool = False, source=None, mpfc=None,
-              alip_filter: bool = False, start_offset=(0.0, 0.0)):
+              alip_filter: bool = False, start_offset=(0.0, 0.0), contact_damping: float = 0.0):
     """Run a :class:`~cfmpfc.sim.scenes.Scene`: (record, closed loop). With perception,
     the walking controller's footholds come with S3's safety margin already taken, which
     its ``foothold_margin`` is told, and with wider gaps across risers (``riser_gap``).
     ``mpfc``: as in :func:`make_controller`;
     ``alip_filter``: MPFC sees the ALIP Kalman filter's state (thesis 7.3);
-    ``start_offset``: xy shift [m] of the start pose (`RunSettings.start_offset`)."""
+    ``start_offset``: xy shift [m] of the start pose (`RunSettings.start_offset`);
+    ``contact_damping``: the OSC's `OscSettings.contact_damping` [1/s]."""
     from cfmpfc.sim.runner import ClosedLoop, Faults, RunSettings
 
     source = source or perceived_source(perception, estimation, scene.seed or 0)
     walking = {"alip_filter": True} if alip_filter else {}
+    if contact_damping:
+        from dataclasses import replace
+
+        from cfmpfc.control.osc import OscSettings
+        walking["osc"] = replace(OscSettings(), contact_damping=contact_damping)
     settings = getattr(source, "settings", None)
     if controller == "mpfc" and getattr(settings, "footholds", None) == "perception":
         walking["foothold_margin"] = settings.s3.margin_px * settings.mapping.resolution
@@ -176,6 +183,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the controller and the map see the invariant EKF's state")
     p.add_argument("--alip-filter", action="store_true",
                    help="MPFC sees the ALIP Kalman filter's state (thesis 7.3)")
+    p.add_argument("--contact-damping", type=float, default=0.0, metavar="C",
+                   help="OSC contact rows ask a stance point for -C times its velocity "
+                        "(1/s; default 0: eq. 4.28d)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
@@ -186,6 +196,9 @@ def main(args: argparse.Namespace) -> int:
 
     try:
         scene = build_scene(args.terrain, args.seed, args.v_des, args.seconds)
+        if not (math.isfinite(args.contact_damping) and args.contact_damping >= 0):
+            raise ValueError(f"--contact-damping: expected a number >= 0, got "
+                             f"{args.contact_damping!r}")
     except ValueError as exc:
         print(f"cfmpfc sim mpfc: {exc}")
         return 2
@@ -200,7 +213,8 @@ def main(args: argparse.Namespace) -> int:
     progress, close_bar = sim_progress(scene.duration, args.no_progress)
 
     record, loop = run_scene(scene, args.controller, args.timing, progress,
-                             args.perception, args.estimation, alip_filter=args.alip_filter)
+                             args.perception, args.estimation, alip_filter=args.alip_filter,
+                             contact_damping=args.contact_damping)
     close_bar()
     out = result_json(scene, record)
     if args.perception or args.estimation:

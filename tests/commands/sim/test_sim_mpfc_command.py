@@ -48,6 +48,24 @@ def test_sim_mpfc_bad_scene_file_names_the_field(tmp_path, capsys):
     assert "goal_x" in capsys.readouterr().out
 
 
+def test_sim_mpfc_contact_damping_reaches_the_osc_and_is_checked(capsys, monkeypatch):
+    import cfmpfc.commands.sim.mpfc as sim_mpfc
+    assert main(["sim", "mpfc", "--contact-damping", "-1", "--no-progress"]) == 2
+    assert "--contact-damping" in capsys.readouterr().out
+    seen = []
+    make = sim_mpfc.make_controller
+
+    def spy(*args, **walking):
+        controller = make(*args, **walking)
+        seen.append(controller.settings.osc.contact_damping)
+        return controller
+
+    monkeypatch.setattr(sim_mpfc, "make_controller", spy)
+    from cfmpfc.sim.scenes import build_scene
+    record, _ = sim_mpfc.run_scene(build_scene("flat", seconds=0.05), contact_damping=20.0)
+    assert seen == [20.0] and len(record.t) > 0
+
+
 def test_bench_walking_run_trial_and_json(tmp_path):
     spec = trial_spec("beam", None, 0.2, controller="standing")
     a, b = run_trial(spec), run_trial(dict(spec))
