@@ -121,11 +121,13 @@ class OscSettings:
 
 @dataclass(frozen=True)
 class ContactPoint:
-    """An active contact point: index 0..3, whether its forward row is active, a force cap."""
+    """An active contact point: index 0..3, whether its forward row is active, a force cap,
+    and a contact damping of its own (1/s, added to ``OscSettings.contact_damping``)."""
 
     index: int
     forward_active: bool = True
     normal_max: float = np.inf
+    damping: float = 0.0
 
 
 @dataclass
@@ -181,13 +183,16 @@ def _problem(Q, b, A, beq, lb, ub, friction, cone_start) -> ConeQpProblem:
     return p
 
 
-def stance_contacts(feet, toe_forward: bool = False, normal_max=None) -> tuple[ContactPoint, ...]:
-    """Contact points of the feet in ``feet`` (0 left, 1 right): toe (y, z), heel (x, y, z)."""
+def stance_contacts(feet, toe_forward: bool = False, normal_max=None,
+                    damping=None) -> tuple[ContactPoint, ...]:
+    """Contact points of the feet in ``feet`` (0 left, 1 right): toe (y, z), heel (x, y, z);
+    ``normal_max`` and ``damping``: {foot: value} for some of them."""
     caps = {} if normal_max is None else dict(normal_max)
+    damp = {} if damping is None else dict(damping)
     out = []
     for foot in feet:
-        cap = caps.get(foot, np.inf)
-        out += [ContactPoint(2 * foot, toe_forward, cap), ContactPoint(2 * foot + 1, True, cap)]
+        cap, c = caps.get(foot, np.inf), damp.get(foot, 0.0)
+        out += [ContactPoint(2 * foot, toe_forward, cap, c), ContactPoint(2 * foot + 1, True, cap, c)]
     return tuple(out)
 
 
@@ -225,13 +230,15 @@ class OscQp:
                              + self.nq + nv + self.nu + N_POINTS)
             self._ptrs = [self._sett.ctypes.data, self._tasks.ctypes.data, 0]
 
-    def contact_drift(self, kin) -> np.ndarray:
-        """(4, 3) ``Jdot v`` of the contact points, plus ``contact_damping`` times their
-        velocity ``J v`` (see the module docstring)."""
-        c = self.settings.contact_damping
-        if c <= 0:
+    def contact_drift(self, kin, contacts=()) -> np.ndarray:
+        """(4, 3) ``Jdot v`` of the contact points, plus their velocity ``J v`` times
+        ``contact_damping`` and each contact's own ``damping`` (see the module docstring)."""
+        c = np.full(N_POINTS, self.settings.contact_damping)
+        for point in contacts:
+            c[point.index] += point.damping
+        if not c.any():
             return kin.contact_drift
-        return kin.contact_drift + c * (kin.contact_jac @ kin.v)
+        return kin.contact_drift + c[:, None] * (kin.contact_jac @ kin.v)
 
     def joint_acceleration_bounds(self, q, v):
         """(lo, hi) on the non-spring joints' accelerations (see the module docstring)."""
@@ -332,7 +339,8 @@ class OscQp:
             if isinstance(cost, ForceCost):
                 extra += (*np.asarray(cost.coeffs, float).ravel(), cost.target, cost.weight)
                 n_force += 1
-        parts = (kin.M, kin.h, kin.J_h, kin.Jdv_h, kin.contact_jac, self.contact_drift(kin),
+        parts = (kin.M, kin.h, kin.J_h, kin.Jdv_h, kin.contact_jac,
+                 self.contact_drift(kin, contacts),
                  kin.R_yaw, kin.contact_pos, kin.q, kin.v, u_prev, caps, extra)
         size = self._x_fixed + len(extra)
         if size > len(self._x):
@@ -398,7 +406,8 @@ class OscQp:
         A[nv + nh:, :nv] = Jc[mode["point"], mode["axis"]]
         beq[:nv] = -kin.h
         beq[nv:nv + nh] = -kin.Jdv_h
-        beq[nv + nh:] = -(self.contact_drift(kin) @ kin.R_yaw)[mode["point"], mode["axis"]]
+        drift = self.contact_drift(kin, contacts) @ kin.R_yaw
+        beq[nv + nh:] = -drift[mode["point"], mode["axis"]]
         lb, ub = mode["lb"].copy(), mode["ub"].copy()
         if s.limit_horizon > 0:
             lb[self._limit_v], ub[self._limit_v] = self.joint_acceleration_bounds(kin.q, kin.v)

@@ -130,6 +130,7 @@ class WalkingSettings:
     com_filter_hz: float = 100.0
     com_clip: float = 0.025
     touchdown_force: float = 60.0          # N on the swing foot: early touchdown
+    unloaded_contact_damping: float = 0.0  # 1/s on a stance foot under touchdown_force (osc)
     early_touchdown_after: float = 0.5     # ... once this fraction of the swing is done
     early_touchdown_window: float = 0.1    # ... and more than this before the planned time
     toe_pitch: str = "surface"             # swing sole parallel to: "surface" | "com_plane"
@@ -158,6 +159,7 @@ class WalkingSettings:
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: expected a positive number, got {v!r}")
         for name in ("stand_s", "start_shift_s", "fallback_damping", "foothold_margin", "riser_gap",
+                 "unloaded_contact_damping",
                  "ds_weight_share",
                  "sole_clearance", "sole_overhang", "shank_clearance", "landing_margin",
                  "roomy_toe_clearance", "roomy_shank_clearance"):
@@ -471,17 +473,23 @@ class WalkingController:
         swing = 1 - self.stance_foot
         t_plan = self._planned_touchdown()
         elapsed = t - self.t_liftoff
-        force = 0.0
-        if meas.contact_forces is not None:
-            f = np.asarray(meas.contact_forces, float)
-            if f.shape == (4, 3) and np.all(np.isfinite(f)):
-                force = float(f[2 * swing, 2] + f[2 * swing + 1, 2])
+        force = self._foot_load(meas, swing)
         early = (force > s.touchdown_force and t < t_plan - s.early_touchdown_window
                  and elapsed >= s.early_touchdown_after * max(t_plan - self.t_liftoff, 0.0))
         if t >= t_plan - 1e-9 or early:
             if early and t < t_plan - 1e-9:
                 self.stats["early_touchdowns"] += 1
             self._touchdown(t, kin, swing)
+
+    @staticmethod
+    def _foot_load(meas, foot: int, missing: float = 0.0) -> float:
+        """Measured normal force on ``foot`` [N]; ``missing`` without a usable measurement."""
+        if meas.contact_forces is None:
+            return missing
+        f = np.asarray(meas.contact_forces, float)
+        if f.shape != (4, 3) or not np.all(np.isfinite(f)):
+            return missing
+        return float(f[2 * foot, 2] + f[2 * foot + 1, 2])
 
     def _begin_shift(self, t, kin):
         """Gait initiation: sway the CoM in double stance onto the stepping-in-place orbit's
@@ -657,10 +665,17 @@ class WalkingController:
                                      np.array([kin.vcom[0], kin.vcom[1], zd]))
         tasks.append(self.com_out.command(kin))
         stance, swing = self.stance_foot, 1 - self.stance_foot
+        # a stance foot that carries no load (it bounced at touchdown) is stopped, not
+        # left to drift on its velocity (OscSettings.contact_damping)
+        damping = None
+        if (s.unloaded_contact_damping > 0
+                and self._foot_load(meas, stance, math.inf) < s.touchdown_force):
+            damping = {stance: s.unloaded_contact_damping}
         if self.phase == "double":
             ramp = max(0.0, 1.0 - (t - self.t_touchdown) / ms.t_ds)
             contacts = stance_contacts((stance, swing),
-                                       normal_max={swing: ramp * self.mass * GRAVITY})
+                                       normal_max={swing: ramp * self.mass * GRAVITY},
+                                       damping=damping)
             if s.ds_weight_share > 0:
                 # the trailing foot keeps the share `ramp` of the weight: the CoP moves
                 # linearly from it to the new stance foot, as MPFC's reset map assumes
@@ -669,7 +684,7 @@ class WalkingController:
                 share[2 * stance:2 * stance + 2, 2] = -ramp
                 input_costs.append(ForceCost(share, 0.0, s.ds_weight_share))
         else:
-            contacts = stance_contacts((stance,))
+            contacts = stance_contacts((stance,), damping=damping)
             t_sw = t - self.t_liftoff
             duration = self._planned_touchdown() - self.t_liftoff
             self.swing.replan(t_sw, duration, p_next, float(kin.q[2]))

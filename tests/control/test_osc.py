@@ -131,23 +131,25 @@ def test_solution_satisfies_4_28_and_matches_the_conic_reference(cassie, feet):
 
 @pytest.mark.parametrize("kernels", ["compiled", "numpy"])
 def test_contact_damping_asks_stance_points_to_stop(cassie, kernels):
-    """With contact_damping c the contact rows of 4.28d read J_c vdot + eps =
-    -(Jdot_c v + c J_c v) (Pinocchio's terms, in the pelvis-yaw frame), and with c = 0 the
-    rows are eq. 4.28d itself."""
+    """With contact_damping c (and a contact's own damping d) the contact rows of 4.28d
+    read J_c vdot + eps = -(Jdot_c v + (c + d) J_c v) (Pinocchio's terms, in the
+    pelvis-yaw frame); with c = d = 0 the rows are eq. 4.28d itself."""
     rng = np.random.default_rng(5)
     q, v, kin, outputs = random_case(cassie, rng)
     tasks = [o.command(kin) for o in outputs]
     contacts = stance_contacts((0, 1))
     M, h, Jh, dh, Jc, ac = independent_terms(cassie, q, v)
     R = yaw_rotation(kin.pelvis_yaw)
-    for c in (0.0, 25.0):
+    per_foot = stance_contacts((0, 1), damping={1: 40.0})      # the right foot's own
+    assert [p.damping for p in per_foot] == [0.0, 0.0, 40.0, 40.0]
+    for c, points in ((0.0, contacts), (25.0, contacts), (0.0, per_foot), (25.0, per_foot)):
         qp = OscQp(cassie, OscSettings(contact_damping=c, kernels=kernels))
-        problem = qp.build(kin, contacts, tasks, np.zeros(cassie.nu))
+        problem = qp.build(kin, points, tasks, np.zeros(cassie.nu))
         rows = problem.b_eq[cassie.nv + qp.nh:]
         want = []
-        for pt in contacts:
+        for pt in points:
             axes = [0, 1, 2] if pt.forward_active else [1, 2]
-            want.extend(-(R.T @ (ac[pt.index] + c * Jc[pt.index] @ v))[axes])
+            want.extend(-(R.T @ (ac[pt.index] + (c + pt.damping) * Jc[pt.index] @ v))[axes])
         assert rows == pytest.approx(np.array(want), abs=1e-8 * (1 + np.abs(want).max()))
 
 

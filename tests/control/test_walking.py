@@ -199,6 +199,8 @@ def builders_yaw(yaw):
 def test_settings_validate():
     with pytest.raises(ValueError, match="rate_hz"):
         WalkingSettings(rate_hz=0.0)
+    with pytest.raises(ValueError, match="unloaded_contact_damping"):
+        WalkingSettings(unloaded_contact_damping=-1.0)
     with pytest.raises(ValueError, match="solver"):
         WalkingSettings(solver="gurobi")
     with pytest.raises(ValueError, match="toe_pitch"):
@@ -291,3 +293,18 @@ def test_alip_filter_smooths_what_mpfc_sees_on_the_estimated_state():
     jump_f = np.abs(np.diff(f[:, 2:], axis=0))[same_stance].mean(0)
     assert np.all(jump_f < 0.3 * jump_m), (jump_f, jump_m)   # measured: 6x smaller
     assert np.abs(f[:, :2] - m[:, :2]).max() < 0.01          # CoM position: trusted
+
+
+def test_foot_load_reads_the_measured_normal_forces():
+    """The load that gates the early touchdown and the unloaded-foot damping: the sum of
+    a foot's two normal forces; without a usable measurement, the caller's default."""
+    from types import SimpleNamespace
+    f = np.zeros((4, 3))
+    f[:, 2] = [10.0, 20.0, 30.0, 45.0]
+    load = WalkingController._foot_load
+    assert load(SimpleNamespace(contact_forces=f), 0) == 30.0
+    assert load(SimpleNamespace(contact_forces=f), 1) == 75.0
+    assert load(SimpleNamespace(contact_forces=None), 1) == 0.0
+    bad = f.copy()
+    bad[0, 2] = np.nan
+    assert load(SimpleNamespace(contact_forces=bad), 1, np.inf) == np.inf
