@@ -233,11 +233,12 @@ class OscQp:
     def contact_drift(self, kin, contacts=()) -> np.ndarray:
         """(4, 3) ``Jdot v`` of the contact points, plus their velocity ``J v`` times
         ``contact_damping`` and each contact's own ``damping`` (see the module docstring)."""
-        c = np.full(N_POINTS, self.settings.contact_damping)
+        base = self.settings.contact_damping
+        if not base and not any(point.damping for point in contacts):
+            return kin.contact_drift          # the 1 kHz default: nothing to add
+        c = np.full(N_POINTS, base)
         for point in contacts:
             c[point.index] += point.damping
-        if not c.any():
-            return kin.contact_drift
         return kin.contact_drift + c[:, None] * (kin.contact_jac @ kin.v)
 
     def joint_acceleration_bounds(self, q, v):

@@ -197,10 +197,10 @@ def heading_footholds(footholds: FootholdSet, R: np.ndarray, riser=(0.0, 0.0), o
     stepping down, the shank needs that clearance from a riser behind (perceived 40 cm
     stairs: a foot 16 cm below the nosing put the tarsus on it), and stepping up the toe
     from one ahead (perceived bricks: a floor edge 9 cm before a 9 cm riser let the
-    sole overhang it, and the rising toe met the brick). ``back_per_rise`` makes the preferred back shrink
-    below a riser at least that times the riser's height: a leg stepping down trails its
-    shank up and back from the heel, so the clearance it needs from the face grows with
-    the drop. ``stair_back`` is the least back shrink below a riser whose higher
+    sole overhang it, and the rising toe met the brick). ``back_per_rise`` makes the
+    preferred back shrink below a riser at least that times the riser's height: a leg
+    stepping down trails its shank up and back from the heel, so the clearance it needs
+    from the face grows with the drop. ``stair_back`` is the least back shrink below a riser whose higher
     neighbour begins within ``contiguous`` (a stair tread stepped down onto, where no
     roomy shrink fits), for the same shank.
     ``c_i - max(a_x front, -a_x back)`` is exact for a segment.

@@ -51,7 +51,7 @@ from cfmpfc.transcription.whole_body_layout import (D2_TO_PIN, D2V_TO_PIN, KIN_R
                                                     family_pattern)
 
 
-# two points on each tarsus capsule's axis [m, in the tarsus frame]: MuJoCo's capsule runs
+# three points on each tarsus capsule's axis [m, in the tarsus frame]: MuJoCo's capsule runs
 # along x from 0.00 to 0.38 at y = -0.032 with radius 0.041 (cfmpfc.sim.mjcf)
 SHANK_POINTS = ((0.18, -0.032, -0.002), (0.28, -0.032, -0.002), (0.377, -0.032, -0.002))
 N_SHANK = 2 * len(SHANK_POINTS)                 # per knot, left then right
