@@ -17,7 +17,14 @@ force exceeds ``touchdown_force`` in the second half of the swing and more than
 is a few mm above its footstep and a contact there is the planned touchdown arriving
 early by mm of height error; switching on it cut the walking speed by 40 % (0.22 against
 0.40 m/s on flat ground) and, on a stone lower than the last, left the CoM behind the new
-foot, so the switch stays on MPFC's timing there. The new stance foot's sole
+foot, so the switch stays on MPFC's timing there. But a foot that lands there more than
+``landed_hold_early`` (35 ms) before the planned time is no longer driven by the swing
+task (``landed_hold``): it is held where it landed, at its footstep's height, at rest.
+Stepping down a 15 cm riser the foot comes in toe first, 2 cm ahead of its reference at
+3 m/s, and lands 40-45 ms early; the swing polynomial, planned through the contact, then
+lifted it again, and double stance began with that foot in the air. Nearer the planned
+time a contact is the touchdown arriving (holding those too, the 27 x 15 cm stairs were
+walked from 3 of 8 starts against 7 of 8). The new stance foot's sole
 mid-point, measured at touchdown, is the ALIP contact point until the next touchdown.
 
 Frames: MPFC plans in a heading frame, the world turned by the pelvis yaw at the last
@@ -111,7 +118,8 @@ class WalkingSettings:
     (``swing``); MPFC uses the FOH reset map and a 7 cm crossover margin; the ankle torque
     is a cost on the ground moment about the stance point, not on the toe motor; the
     stance point is re-measured at lift-off; early touchdowns count 100 ms before the
-    plan; the gait starts with a sway; footholds are shaped by the sole (above).
+    plan, and a foot landing later but 35 ms early is held where it landed; the gait
+    starts with a sway; footholds are shaped by the sole (above).
     """
 
     mpfc: ControllerSettings | None = None
@@ -133,6 +141,8 @@ class WalkingSettings:
     unloaded_contact_damping: float = 0.0  # 1/s on a stance foot under touchdown_force (osc)
     early_touchdown_after: float = 0.5     # ... once this fraction of the swing is done
     early_touchdown_window: float = 0.1    # ... and more than this before the planned time
+    landed_hold: bool = True               # a swing foot loaded inside that window is held
+    landed_hold_early: float = 0.035       # ... when it lands more than this before plan [s]
     toe_pitch: str = "surface"             # swing sole parallel to: "surface" | "com_plane"
     foothold_margin: float = 0.04          # margin the foothold source already left (see below)
     riser_gap: float = 0.0                 # ... and the widest gap it may leave across a riser
@@ -159,7 +169,7 @@ class WalkingSettings:
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: expected a positive number, got {v!r}")
         for name in ("stand_s", "start_shift_s", "fallback_damping", "foothold_margin", "riser_gap",
-                 "unloaded_contact_damping",
+                 "unloaded_contact_damping", "landed_hold_early",
                  "ds_weight_share",
                  "sole_clearance", "sole_overhang", "shank_clearance", "landing_margin",
                  "roomy_toe_clearance", "roomy_shank_clearance"):
@@ -367,7 +377,7 @@ class WalkingController:
                                                           s.roomy_shank_clearance])
         heel_on = max(ends[1] + k.sole_radius - s.foothold_margin, 0.0)
         self._sole_roomy = (roomy_riser, self._sole_open, (self._sole_open[0], heel_on))
-        self.stats = {"statuses": {}, "touchdowns": 0, "early_touchdowns": 0,
+        self.stats = {"statuses": {}, "touchdowns": 0, "early_touchdowns": 0, "landed_holds": 0,
                       "qp_failures": 0, "mpfc_statuses": {}, "alip_filter": {}}
         self.touchdowns: list = []
         self.reset(0.0, None)
@@ -389,6 +399,7 @@ class WalkingController:
         self.plan = None                     # (t_tick, MpfcOutput in the heading frame)
         self._footholds_src = None
         self._swing_start_z = 0.0
+        self._landed = None                  # ankle position where the swing foot landed
         self._pitch_cache = (None, 0.0)
         self.schedule.reset()
         self.com_plane.reset()
@@ -463,6 +474,7 @@ class WalkingController:
             if t - self.t_touchdown >= ms.t_ds - 1e-9:
                 self.phase = "single"
                 self.t_liftoff = t
+                self._landed = None
                 self.swing.start(kin.foot_point(1 - self.stance_foot))
                 if self.settings.resettle_stance:
                     # the stance foot, now flat and loaded, gives a better contact point
@@ -476,6 +488,11 @@ class WalkingController:
         force = self._foot_load(meas, swing)
         early = (force > s.touchdown_force and t < t_plan - s.early_touchdown_window
                  and elapsed >= s.early_touchdown_after * max(t_plan - self.t_liftoff, 0.0))
+        if (s.landed_hold and self._landed is None and force > s.touchdown_force
+                and t < t_plan - s.landed_hold_early
+                and elapsed >= s.early_touchdown_after * max(t_plan - self.t_liftoff, 0.0)):
+            self._landed = kin.ankle_pos[swing].copy()
+            self.stats["landed_holds"] += 1
         if t >= t_plan - 1e-9 or early:
             if early and t < t_plan - 1e-9:
                 self.stats["early_touchdowns"] += 1
@@ -700,8 +717,13 @@ class WalkingController:
             offset = kin.ankle_pos[swing] - fp
             offset_rate = (kin.ankle_jac[swing] - J_fp) @ kin.v
             self.swing_out.set_feet(swing, stance)
-            self.swing_out.world_reference(kin, p + offset - self.p_stance, vel + offset_rate,
-                                           acc)
+            if self._landed is not None:      # landed inside the window: hold it there
+                hold = np.r_[self._landed[:2], self.swing.target[2] + offset[2]]
+                self.swing_out.world_reference(kin, hold - self.p_stance, np.zeros(3),
+                                               np.zeros(3))
+            else:
+                self.swing_out.world_reference(kin, p + offset - self.p_stance,
+                                               vel + offset_rate, acc)
             tasks.append(self.swing_out.command(kin))
             side = SIDES[swing]
             self.hip_yaw_out.set_joint(*self._joint[f"{side}_hip_yaw"])

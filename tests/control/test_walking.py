@@ -201,6 +201,8 @@ def test_settings_validate():
         WalkingSettings(rate_hz=0.0)
     with pytest.raises(ValueError, match="unloaded_contact_damping"):
         WalkingSettings(unloaded_contact_damping=-1.0)
+    with pytest.raises(ValueError, match="landed_hold_early"):
+        WalkingSettings(landed_hold_early=float("nan"))
     with pytest.raises(ValueError, match="solver"):
         WalkingSettings(solver="gurobi")
     with pytest.raises(ValueError, match="toe_pitch"):
@@ -308,3 +310,58 @@ def test_foot_load_reads_the_measured_normal_forces():
     bad = f.copy()
     bad[0, 2] = np.nan
     assert load(SimpleNamespace(contact_forces=bad), 1, np.inf) == np.inf
+
+
+
+def _tick(ctl, cassie, t, swing_load):
+    """One 1 kHz tick on the standing state; the stance foot carries 300 N, the other
+    foot ``swing_load``."""
+    f = np.zeros((4, 3))
+    f[:, 2] = swing_load / 2
+    f[2 * ctl.stance_foot:2 * ctl.stance_foot + 2, 2] = 150.0
+    ctl.step(t, Measurement(t, cassie.nominal_configuration(), np.zeros(cassie.nv),
+                            WalkCommand(), builders.flat().footholds, contact_forces=f))
+
+
+@pytest.mark.parametrize("hold, lead, held", [(True, 0.05, True), (False, 0.05, False),
+                                              (True, 0.02, False)])
+def test_a_swing_foot_that_lands_early_inside_the_window_is_held_where_it_landed(
+        cassie, hold, lead, held):
+    """A swing foot loaded in the last ``early_touchdown_window`` before the planned
+    touchdown keeps MPFC's timing (no early touchdown). With ``landed_hold``, when it
+    lands more than ``landed_hold_early`` (35 ms) before that time, the swing task stops
+    driving it: its reference is where it landed, at its footstep's height, at rest.
+    Otherwise the reference follows the swing polynomial through the contact."""
+    from cfmpfc.models.cassie_kinematics import CassieKinematics
+    ctl = WalkingController(cassie, WalkingSettings(landed_hold=hold))
+    ctl.reset(0.0, standing(cassie))
+    t = 0.0
+    while ctl.phase != "single":
+        t += 1e-3
+        _tick(ctl, cassie, t, 0.0)
+        assert t < 2.0
+    while t < ctl._planned_touchdown() - lead:            # unloaded swing
+        t += 1e-3
+        _tick(ctl, cassie, t, 0.0)
+    swing = 1 - ctl.stance_foot
+    t += 1e-3
+    _tick(ctl, cassie, t, 200.0)                          # it lands `lead` early
+    assert ctl.phase == "single" and ctl.stats["early_touchdowns"] == 0
+    assert ctl.stats["landed_holds"] == int(held)
+    kin = CassieKinematics(cassie).update(cassie.nominal_configuration(), np.zeros(cassie.nv))
+    offset = kin.ankle_pos[swing] - kin.foot_point(swing)
+    R = kin.R_yaw.T
+    out = ctl.swing_out
+    landed = np.r_[kin.ankle_pos[swing][:2], ctl.swing.target[2] + offset[2]]
+    p, v, a = ctl.swing.evaluate(t - ctl.t_liftoff)
+    planned = p + offset
+    expected, other = (landed, planned) if held else (planned, landed)
+    assert np.allclose(out.y_des, R @ (expected - ctl.p_stance), atol=1e-9)
+    assert not np.allclose(out.y_des, R @ (other - ctl.p_stance), atol=1e-3)
+    if held:
+        assert np.all(out.yd_des == 0) and np.all(out.ydd_des == 0)
+        for _ in range(int(lead * 1e3) - 10):            # and stays there, unloaded or not
+            t += 1e-3
+            _tick(ctl, cassie, t, 0.0)
+        assert ctl.phase == "single"
+        assert np.allclose(out.y_des, R @ (landed - ctl.p_stance), atol=1e-9)
