@@ -17,14 +17,18 @@ force exceeds ``touchdown_force`` in the second half of the swing and more than
 is a few mm above its footstep and a contact there is the planned touchdown arriving
 early by mm of height error; switching on it cut the walking speed by 40 % (0.22 against
 0.40 m/s on flat ground) and, on a stone lower than the last, left the CoM behind the new
-foot, so the switch stays on MPFC's timing there. But a foot that lands there more than
-``landed_hold_early`` (35 ms) before the planned time is no longer driven by the swing
-task (``landed_hold``): it is held where it landed, at its footstep's height, at rest.
+foot, so the switch stays on MPFC's timing there. Optionally (``landed_hold``, off by
+default) a foot that lands there more than ``landed_hold_early`` (35 ms) before the
+planned time has its height held: at its footstep's, at rest, while x and y follow the
+swing plan.
 Stepping down a 15 cm riser the foot comes in toe first, 2 cm ahead of its reference at
 3 m/s, and lands 40-45 ms early; the swing polynomial, planned through the contact, then
 lifted it again, and double stance began with that foot in the air. Nearer the planned
 time a contact is the touchdown arriving (holding those too, the 27 x 15 cm stairs were
-walked from 3 of 8 starts against 7 of 8). The new stance foot's sole
+walked from 3 of 8 starts against 7 of 8); holding x and y where the foot landed lost the
+35 cm perceived beam, where feet land up to 80 ms early and the footstep's last lateral
+updates still count. It is off because the 3 m perceived beam on the estimated state,
+crossed from 6 of 6 starts without it, is crossed from 1 of 6 with it (README). The new stance foot's sole
 mid-point, measured at touchdown, is the ALIP contact point until the next touchdown.
 
 Frames: MPFC plans in a heading frame, the world turned by the pelvis yaw at the last
@@ -118,7 +122,7 @@ class WalkingSettings:
     (``swing``); MPFC uses the FOH reset map and a 7 cm crossover margin; the ankle torque
     is a cost on the ground moment about the stance point, not on the toe motor; the
     stance point is re-measured at lift-off; early touchdowns count 100 ms before the
-    plan, and a foot landing later but 35 ms early is held where it landed; the gait
+    plan; the gait
     starts with a sway; footholds are shaped by the sole (above).
     """
 
@@ -141,7 +145,7 @@ class WalkingSettings:
     unloaded_contact_damping: float = 0.0  # 1/s on a stance foot under touchdown_force (osc)
     early_touchdown_after: float = 0.5     # ... once this fraction of the swing is done
     early_touchdown_window: float = 0.1    # ... and more than this before the planned time
-    landed_hold: bool = True               # a swing foot loaded inside that window is held
+    landed_hold: bool = False              # a swing foot loaded in that window: height held
     landed_hold_early: float = 0.035       # ... when it lands more than this before plan [s]
     toe_pitch: str = "surface"             # swing sole parallel to: "surface" | "com_plane"
     foothold_margin: float = 0.04          # margin the foothold source already left (see below)
@@ -399,7 +403,7 @@ class WalkingController:
         self.plan = None                     # (t_tick, MpfcOutput in the heading frame)
         self._footholds_src = None
         self._swing_start_z = 0.0
-        self._landed = None                  # ankle position where the swing foot landed
+        self._landed = False                 # the swing foot landed early (its height held)
         self._pitch_cache = (None, 0.0)
         self.schedule.reset()
         self.com_plane.reset()
@@ -474,7 +478,7 @@ class WalkingController:
             if t - self.t_touchdown >= ms.t_ds - 1e-9:
                 self.phase = "single"
                 self.t_liftoff = t
-                self._landed = None
+                self._landed = False
                 self.swing.start(kin.foot_point(1 - self.stance_foot))
                 if self.settings.resettle_stance:
                     # the stance foot, now flat and loaded, gives a better contact point
@@ -488,10 +492,10 @@ class WalkingController:
         force = self._foot_load(meas, swing)
         early = (force > s.touchdown_force and t < t_plan - s.early_touchdown_window
                  and elapsed >= s.early_touchdown_after * max(t_plan - self.t_liftoff, 0.0))
-        if (s.landed_hold and self._landed is None and force > s.touchdown_force
+        if (s.landed_hold and not self._landed and force > s.touchdown_force
                 and t < t_plan - s.landed_hold_early
                 and elapsed >= s.early_touchdown_after * max(t_plan - self.t_liftoff, 0.0)):
-            self._landed = kin.ankle_pos[swing].copy()
+            self._landed = True
             self.stats["landed_holds"] += 1
         if t >= t_plan - 1e-9 or early:
             if early and t < t_plan - 1e-9:
@@ -717,13 +721,11 @@ class WalkingController:
             offset = kin.ankle_pos[swing] - fp
             offset_rate = (kin.ankle_jac[swing] - J_fp) @ kin.v
             self.swing_out.set_feet(swing, stance)
-            if self._landed is not None:      # landed inside the window: hold it there
-                hold = np.r_[self._landed[:2], self.swing.target[2] + offset[2]]
-                self.swing_out.world_reference(kin, hold - self.p_stance, np.zeros(3),
-                                               np.zeros(3))
-            else:
-                self.swing_out.world_reference(kin, p + offset - self.p_stance,
-                                               vel + offset_rate, acc)
+            ref, v_ref, a_ref = p + offset, vel + offset_rate, acc
+            if self._landed:          # landed early: its height held, x and y still planned
+                ref = np.r_[ref[:2], self.swing.target[2] + offset[2]]
+                v_ref, a_ref = np.r_[v_ref[:2], 0.0], np.r_[a_ref[:2], 0.0]
+            self.swing_out.world_reference(kin, ref - self.p_stance, v_ref, a_ref)
             tasks.append(self.swing_out.command(kin))
             side = SIDES[swing]
             self.hip_yaw_out.set_joint(*self._joint[f"{side}_hip_yaw"])
@@ -735,7 +737,8 @@ class WalkingController:
             if self.plan is not None:      # ALIP's u: the ground moment about p_stance
                 input_costs.append(MomentCost(self.p_stance, self.R_frame[:, 1],
                                               self.plan[1].ankle_torque, s.osc.w_ankle))
-            self._debug.update(swing_target=p_next, swing_ref=p)   # fresh arrays each cycle
+            self._debug.update(swing_target=p_next, swing_ref=p,   # fresh arrays each cycle
+                               landed=self._landed)
         self._debug.update(phase=self.phase, stance=stance, p_stance=self.p_stance.copy(),
                            next_footstep=p_next, com_z_ref=z)
         return tasks, contacts, input_costs

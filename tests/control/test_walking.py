@@ -325,13 +325,13 @@ def _tick(ctl, cassie, t, swing_load):
 
 @pytest.mark.parametrize("hold, lead, held", [(True, 0.05, True), (False, 0.05, False),
                                               (True, 0.02, False)])
-def test_a_swing_foot_that_lands_early_inside_the_window_is_held_where_it_landed(
+def test_a_swing_foot_that_lands_early_inside_the_window_has_its_height_held(
         cassie, hold, lead, held):
     """A swing foot loaded in the last ``early_touchdown_window`` before the planned
     touchdown keeps MPFC's timing (no early touchdown). With ``landed_hold``, when it
-    lands more than ``landed_hold_early`` (35 ms) before that time, the swing task stops
-    driving it: its reference is where it landed, at its footstep's height, at rest.
-    Otherwise the reference follows the swing polynomial through the contact."""
+    lands more than ``landed_hold_early`` (35 ms) before that time, its height reference
+    is its footstep's, at rest, while x and y follow the swing plan. Otherwise the whole
+    reference follows the swing polynomial through the contact."""
     from cfmpfc.models.cassie_kinematics import CassieKinematics
     ctl = WalkingController(cassie, WalkingSettings(landed_hold=hold))
     ctl.reset(0.0, standing(cassie))
@@ -344,24 +344,23 @@ def test_a_swing_foot_that_lands_early_inside_the_window_is_held_where_it_landed
         t += 1e-3
         _tick(ctl, cassie, t, 0.0)
     swing = 1 - ctl.stance_foot
-    t += 1e-3
-    _tick(ctl, cassie, t, 200.0)                          # it lands `lead` early
-    assert ctl.phase == "single" and ctl.stats["early_touchdowns"] == 0
-    assert ctl.stats["landed_holds"] == int(held)
     kin = CassieKinematics(cassie).update(cassie.nominal_configuration(), np.zeros(cassie.nv))
     offset = kin.ankle_pos[swing] - kin.foot_point(swing)
-    R = kin.R_yaw.T
-    out = ctl.swing_out
-    landed = np.r_[kin.ankle_pos[swing][:2], ctl.swing.target[2] + offset[2]]
-    p, v, a = ctl.swing.evaluate(t - ctl.t_liftoff)
-    planned = p + offset
-    expected, other = (landed, planned) if held else (planned, landed)
-    assert np.allclose(out.y_des, R @ (expected - ctl.p_stance), atol=1e-9)
-    assert not np.allclose(out.y_des, R @ (other - ctl.p_stance), atol=1e-3)
-    if held:
-        assert np.all(out.yd_des == 0) and np.all(out.ydd_des == 0)
-        for _ in range(int(lead * 1e3) - 10):            # and stays there, unloaded or not
-            t += 1e-3
-            _tick(ctl, cassie, t, 0.0)
-        assert ctl.phase == "single"
-        assert np.allclose(out.y_des, R @ (landed - ctl.p_stance), atol=1e-9)
+    R, out = kin.R_yaw.T, ctl.swing_out
+    for k in range(int(lead * 1e3) - 10):                 # it lands `lead` early
+        t += 1e-3
+        _tick(ctl, cassie, t, 200.0 if k == 0 else 0.0)  # (and then bounces)
+        assert ctl.phase == "single" and ctl.stats["early_touchdowns"] == 0
+        assert ctl.stats["landed_holds"] == int(held)
+        p, v, a = ctl.swing.evaluate(t - ctl.t_liftoff)
+        planned = R @ (p + offset - ctl.p_stance)
+        assert np.allclose(out.y_des[:2], planned[:2], atol=1e-9)   # x, y: the plan
+        held_z = ctl.swing.target[2] + offset[2] - ctl.p_stance[2]
+        if held:
+            assert out.y_des[2] == pytest.approx(held_z, abs=1e-12)
+            assert out.yd_des[2] == 0 and out.ydd_des[2] == 0
+            assert np.allclose(out.yd_des[:2], (R @ v)[:2], atol=1e-9)
+        else:
+            assert out.y_des[2] == pytest.approx(planned[2], abs=1e-12)
+            if k == 0:                                    # the plan is still above its end
+                assert out.y_des[2] - held_z > 1e-4

@@ -38,10 +38,10 @@ def test_perceived_35cm_beam_is_crossed(estimation):
 @pytest.mark.parametrize("estimation", [
     pytest.param(False, marks=pytest.mark.xfail(
         strict=True, reason="issue 14 target not met: from this start (the suite's pinned "
-        "numerics) a tarsus meets a tread at 7.7 s (2.0 m). From four starts 1 mm apart it "
-        "crosses at 3 of 4 pinned and 2 of 4 unpinned since a foot landing early is held "
-        "where it landed (WalkingSettings.landed_hold), against 1 and 3 of 4 before (README, "
-        "'Perception and estimation in the loop')")),
+        "numerics) the robot tilts on the first tread down (8.6 s). From four starts 1 mm "
+        "apart it crosses at 1 of 4 pinned and 3 of 4 unpinned, against 0 and 1 before a "
+        "riser ahead in a wide gap kept the toe's clearance (README, 'Perception and "
+        "estimation in the loop')")),
     True,
 ], ids=["true_state", "estimated"])
 def test_perceived_40cm_stairs_are_crossed_up_and_down(estimation):
