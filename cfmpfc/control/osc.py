@@ -192,7 +192,8 @@ def stance_contacts(feet, toe_forward: bool = False, normal_max=None,
     out = []
     for foot in feet:
         cap, c = caps.get(foot, np.inf), damp.get(foot, 0.0)
-        out += [ContactPoint(2 * foot, toe_forward, cap, c), ContactPoint(2 * foot + 1, True, cap, c)]
+        out += [ContactPoint(2 * foot, toe_forward, cap, c),
+                ContactPoint(2 * foot + 1, True, cap, c)]
     return tuple(out)
 
 

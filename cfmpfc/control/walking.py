@@ -20,15 +20,15 @@ early by mm of height error; switching on it cut the walking speed by 40 % (0.22
 foot, so the switch stays on MPFC's timing there. Optionally (``landed_hold``, off by
 default) a foot that lands there more than ``landed_hold_early`` (35 ms) before the
 planned time has its height held: at its footstep's, at rest, while x and y follow the
-swing plan.
-Stepping down a 15 cm riser the foot comes in toe first, 2 cm ahead of its reference at
-3 m/s, and lands 40-45 ms early; the swing polynomial, planned through the contact, then
-lifted it again, and double stance began with that foot in the air. Nearer the planned
-time a contact is the touchdown arriving (holding those too, the 27 x 15 cm stairs were
-walked from 3 of 8 starts against 7 of 8); holding x and y where the foot landed lost the
-35 cm perceived beam, where feet land up to 80 ms early and the footstep's last lateral
-updates still count. It is off because the 3 m perceived beam on the estimated state,
-crossed from 6 of 6 starts without it, is crossed from 1 of 6 with it (README). The new stance foot's sole
+swing plan. Stepping down a 15 cm riser the foot comes in toe first, 2 cm ahead of its
+reference at 3 m/s, and lands 40-45 ms early; the swing polynomial, planned through the
+contact, then lifted it again, and double stance began with that foot in the air. Nearer
+the planned time a contact is the touchdown arriving (holding those too, the 27 x 15 cm
+stairs were walked from 3 of 8 starts against 7 of 8); holding x and y where the foot
+landed lost the 35 cm perceived beam, where feet land up to 80 ms early and the
+footstep's last lateral updates still count. It is off because the 3 m perceived beam on
+the estimated state, crossed from 6 of 6 starts without it, is crossed from 1 of 6 with
+it (README). The new stance foot's sole
 mid-point, measured at touchdown, is the ALIP contact point until the next touchdown.
 
 Frames: MPFC plans in a heading frame, the world turned by the pelvis yaw at the last
@@ -122,8 +122,7 @@ class WalkingSettings:
     (``swing``); MPFC uses the FOH reset map and a 7 cm crossover margin; the ankle torque
     is a cost on the ground moment about the stance point, not on the toe motor; the
     stance point is re-measured at lift-off; early touchdowns count 100 ms before the
-    plan; the gait
-    starts with a sway; footholds are shaped by the sole (above).
+    plan; the gait starts with a sway; footholds are shaped by the sole (above).
     """
 
     mpfc: ControllerSettings | None = None
@@ -214,9 +213,9 @@ def heading_footholds(footholds: FootholdSet, R: np.ndarray, riser=(0.0, 0.0), o
     sole overhang it, and the rising toe met the brick). ``back_per_rise`` makes the
     preferred back shrink below a riser at least that times the riser's height: a leg
     stepping down trails its shank up and back from the heel, so the clearance it needs
-    from the face grows with the drop. ``stair_back`` is the least back shrink below a riser whose higher
-    neighbour begins within ``contiguous`` (a stair tread stepped down onto, where no
-    roomy shrink fits), for the same shank.
+    from the face grows with the drop. ``stair_back`` is the least back shrink below a
+    riser whose higher neighbour begins within ``contiguous`` (a stair tread stepped down
+    onto, where no roomy shrink fits), for the same shank.
     ``c_i - max(a_x front, -a_x back)`` is exact for a segment.
     """
     drop = open_ if drop is None else drop
@@ -489,12 +488,10 @@ class WalkingController:
         swing = 1 - self.stance_foot
         t_plan = self._planned_touchdown()
         elapsed = t - self.t_liftoff
-        force = self._foot_load(meas, swing)
-        early = (force > s.touchdown_force and t < t_plan - s.early_touchdown_window
-                 and elapsed >= s.early_touchdown_after * max(t_plan - self.t_liftoff, 0.0))
-        if (s.landed_hold and not self._landed and force > s.touchdown_force
-                and t < t_plan - s.landed_hold_early
-                and elapsed >= s.early_touchdown_after * max(t_plan - self.t_liftoff, 0.0)):
+        landed = (self._foot_load(meas, swing) > s.touchdown_force
+                  and elapsed >= s.early_touchdown_after * max(t_plan - self.t_liftoff, 0.0))
+        early = landed and t < t_plan - s.early_touchdown_window
+        if s.landed_hold and landed and not self._landed and t < t_plan - s.landed_hold_early:
             self._landed = True
             self.stats["landed_holds"] += 1
         if t >= t_plan - 1e-9 or early:

@@ -312,7 +312,6 @@ def test_foot_load_reads_the_measured_normal_forces():
     assert load(SimpleNamespace(contact_forces=bad), 1, np.inf) == np.inf
 
 
-
 def _tick(ctl, cassie, t, swing_load):
     """One 1 kHz tick on the standing state; the stance foot carries 300 N, the other
     foot ``swing_load``."""

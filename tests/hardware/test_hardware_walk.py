@@ -152,9 +152,8 @@ def test_stepping_stones_through_processes(tmp_path):
     run = robot["run"]
     assert run["success"] and ref["success"], (run["reason"], ref["reason"])
     assert run["sim_s"] == pytest.approx(12.0)
-    assert run["footsteps_on_footholds"] == run["footsteps"]
+    assert run["footsteps_on_footholds"] == run["footsteps"] >= 40
     a, b = (_distinct(x["touchdowns"]) for x in (run, ref))
-    assert len(a) >= 25            # 12 s of steps (29 in-process; bounces not counted)
     dxy = [float(np.linalg.norm(np.subtract(p["centre"], q["centre"])[:2])) for p, q in zip(a, b)]
     assert max(dxy[:4]) < FIRST_TOL, dxy
     assert robot["no_answer"] == 0, robot.get("latency_ms")   # every state answered
